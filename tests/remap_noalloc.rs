@@ -40,7 +40,7 @@ fn no_kernel_allocates_per_frame() {
     let text = include_str!("../calib/example-waf.ron");
     let calib = Calibration::from_ron(text, Path::new("example-waf.ron"))
         .unwrap()
-        .scaled_to(160, 120)
+        .for_frame(160, 120)
         .unwrap();
     let cam = calib.camera();
     let rgb = fovea::view::scene::render(&cam, PixelKind::Rgb8).unwrap();

@@ -1,25 +1,27 @@
 //! The simulated camera, eq. 29 and the optical-flow study.
 
 use assert_cmd::Command;
-use fovea::model::{AdWaf, Lens, WafLens};
-use fovea::sim::flow::{self, FlowConfig, FlowMotion};
+use fovea::model::{AdWaf, Camera, Lens, WafLens};
+use fovea::sim::flow::{self, FlowConfig, FlowError, FlowMotion};
 use fovea::sim::render::{render_plane, Checkerboard};
-use fovea::sim::{Motion, SimCamera};
+use fovea::sim::Motion;
 use glam::{DVec2, DVec3};
 
-fn adwaf_camera() -> SimCamera {
-    SimCamera::centred(
+fn adwaf_camera() -> Camera {
+    Camera::centred(
         Lens::AdWaf(AdWaf::from_degrees(9.826, 19.107, 34.715, 60.0, [1.0; 4]).unwrap()),
         256.0,
     )
+    .unwrap()
 }
 
 #[test]
 fn projection_and_ray_are_inverse() {
-    let waf = SimCamera::centred(
+    let waf = Camera::centred(
         Lens::Waf(WafLens::new([0.2646, -1.2751, 2.0], 60f64.to_radians()).unwrap()),
         300.0,
-    );
+    )
+    .unwrap();
     for cam in [adwaf_camera(), waf] {
         for &(x, y, z) in &[
             (0.0, 0.0, 1.0),
@@ -28,14 +30,14 @@ fn projection_and_ray_are_inverse() {
             (1.5, 0.1, 1.0),
         ] {
             let p = DVec3::new(x, y, z);
-            let seen = cam.project(p).unwrap();
-            let ray = cam.ray(seen.pixel).unwrap();
+            let seen = cam.project_point(p).unwrap();
+            let ray = cam.unproject(seen.pixel).unwrap();
             assert!(ray.angle_between(p) < 1e-12, "{p:?}: {ray:?}");
         }
         // Outside the field of view and behind the camera: not seen.
-        assert!(cam.project(DVec3::new(10.0, 0.0, 1.0)).is_none());
-        assert!(cam.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
-        assert!(cam.ray(DVec2::new(-10.0, -10.0)).is_none());
+        assert!(cam.project(DVec3::new(10.0, 0.0, 1.0)).is_err());
+        assert!(cam.project(DVec3::new(0.0, 0.0, -1.0)).is_err());
+        assert!(cam.unproject(DVec2::new(-10.0, -10.0)).is_err());
     }
 }
 
@@ -124,11 +126,7 @@ fn rendering_is_deterministic_and_geometric() {
     assert_eq!(a, b);
     // A small image of the same camera scaled down: corners outside the image circle keep
     // the fill value; the squares around the axis alternate.
-    let small = SimCamera {
-        rmax_px: 32.0,
-        center: DVec2::splat(32.0),
-        ..cam
-    };
+    let small = cam.with_geometry(DVec2::splat(32.0), 32.0, 1.0).unwrap();
     let img = render_plane(&small, &board, 100.0, (64, 64), 2, 7);
     assert_eq!(img[0], 7);
     let (tl, br) = (img[31 * 64 + 31], img[32 * 64 + 32]);
@@ -186,4 +184,43 @@ fn cli_flow_json_and_pictures() {
         .stderr
         .clone();
     assert!(String::from_utf8(err).unwrap().contains("positive"));
+}
+
+// Issue 16 item 14: a degenerate cylinder radius printed NaN figures (1e-200 squares to
+// zero and no point was seen); it is now an error that names the setting and its range.
+#[test]
+fn degenerate_vcs_radius_is_an_error_not_nan() {
+    for r in [1e-200, 1e300, f64::NAN, 0.0, -1.0] {
+        match flow::run(FlowMotion::Forward, &FlowConfig::default(), Some(r)) {
+            Err(
+                e @ FlowError::Setting {
+                    setting: "vcs_radius",
+                    ..
+                },
+            ) => {
+                let msg = e.to_string();
+                assert!(
+                    msg.contains("positive") && !msg.contains("NaN figure"),
+                    "{msg}"
+                );
+            }
+            other => panic!("--vcs {r}: {other:?}"),
+        }
+    }
+    let err = Command::cargo_bin("fovea")
+        .unwrap()
+        .args([
+            "experiment",
+            "flow",
+            "--motion",
+            "forward",
+            "--vcs",
+            "1e-200",
+        ])
+        .assert()
+        .failure()
+        .get_output()
+        .clone();
+    let text = String::from_utf8(err.stderr).unwrap() + &String::from_utf8(err.stdout).unwrap();
+    assert!(text.contains("--vcs") && !text.contains("NaN"), "{text}");
 }

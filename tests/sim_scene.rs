@@ -281,10 +281,10 @@ fn sim_source_delivers_the_sensor_format_the_scene_asks_for() {
 #[test]
 fn a_scene_can_take_its_lens_from_a_calibration_file() {
     let from_calib = load("checkerboard-calibration.ron");
-    let cam = &from_calib.scene().camera;
+    let cam = from_calib.scene().camera();
     // example-waf.ron is 1280×960 with rmax 470 px centred; scaled to 320×240.
-    assert!((cam.rmax_px - 117.5).abs() < 1e-12);
-    assert_eq!(cam.center, DVec2::new(160.0, 120.0));
+    assert!((cam.rmax_px() - 117.5).abs() < 1e-12);
+    assert_eq!(cam.centre(), DVec2::new(160.0, 120.0));
     assert!(from_calib.corners(0).iter().flatten().count() > 40);
     let text = std::fs::read_to_string(scene_path("checkerboard-calibration.ron")).unwrap();
     let missing = text.replace("example-waf.ron", "nope.ron");
@@ -297,5 +297,180 @@ fn a_scene_can_take_its_lens_from_a_calibration_file() {
         ) => assert!(e.to_string().contains("nope.ron"), "{e}"),
         Err(e) => panic!("{e}"),
         Ok(_) => panic!("loaded a missing calibration"),
+    }
+}
+
+fn corner_errors(sim: &Simulator) -> (usize, f64, f64) {
+    let frame = sim.render(0);
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let mut errors = Vec::new();
+    for truth in frame.corners.iter().flatten() {
+        let guess = *truth + DVec2::new(0.6, -0.4);
+        if let Some(found) = refine_saddle(&frame.gray, w, h, guess, 3) {
+            errors.push((found - *truth).length());
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let worst = errors.last().copied().unwrap_or(f64::INFINITY);
+    let median = errors
+        .get(errors.len() / 2)
+        .copied()
+        .unwrap_or(f64::INFINITY);
+    (errors.len(), median, worst)
+}
+
+// Issue 10: the simulator refused non-square pixels. With pixel_aspect 1.25 a vertical
+// offset spans 1.25 times as many rows; the rendered corners still lie where the ground
+// truth (the same camera's projection) says.
+#[test]
+fn non_square_pixels_render_corners_that_match_the_ground_truth() {
+    let base = std::fs::read_to_string(scene_path("checkerboard-waf.ron")).unwrap();
+    let text = base.replace("rmax_px: 115.0,", "rmax_px: 115.0, pixel_aspect: 1.25,");
+    assert_ne!(text, base);
+    let sim = Simulator::new(Scene::parse(&text, Path::new("aspect.ron")).unwrap());
+    assert_eq!(sim.scene().camera().pixel_aspect(), 1.25);
+    let square = load("checkerboard-waf.ron");
+    // The same corner seen lower down (y) by the aspect, at the same x.
+    let (a, b) = (square.corners(0), sim.corners(0));
+    let centre = sim.scene().camera().centre();
+    let mut compared = 0;
+    for (p, q) in a.iter().zip(&b) {
+        if let (Some(p), Some(q)) = (p, q) {
+            assert!((q.x - p.x).abs() < 1e-9, "{p} {q}");
+            assert!(((q.y - centre.y) - 1.25 * (p.y - centre.y)).abs() < 1e-9);
+            compared += 1;
+        }
+    }
+    assert!(compared > 30);
+    let (n, median, worst) = corner_errors(&sim);
+    eprintln!("aspect 1.25: median {median:.4} px, worst {worst:.4} px over {n} corners");
+    assert!(n >= 30, "only {n} corners refined");
+    assert!(
+        worst < 0.1 && median < 0.05,
+        "median {median}, worst {worst}"
+    );
+}
+
+#[test]
+fn a_calibration_with_non_square_pixels_is_simulated() {
+    let dir = std::env::temp_dir().join(format!("fovea-aspect-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let calib = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("calib/example-waf.ron"),
+    )
+    .unwrap();
+    let calib = calib.replace("pixel_aspect: 1.0,", "pixel_aspect: 0.9,");
+    std::fs::write(dir.join("c.ron"), calib).unwrap();
+    let scene = std::fs::read_to_string(scene_path("checkerboard-calibration.ron"))
+        .unwrap()
+        .replace("../../calib/example-waf.ron", "c.ron");
+    let path = dir.join("s.ron");
+    std::fs::write(&path, &scene).unwrap();
+    let loaded = Scene::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(loaded.camera().pixel_aspect(), 0.9);
+    let sim = Simulator::new(loaded);
+    let (n, median, worst) = corner_errors(&sim);
+    assert!(
+        n >= 30 && worst < 0.15 && median < 0.05,
+        "{n} {median} {worst}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn invalid_field(text: &str) -> (&'static str, String) {
+    match Scene::parse(text, Path::new("bad.ron")) {
+        Err(e @ SceneError::Invalid { field, .. }) => (field, e.to_string()),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted {text}"),
+    }
+}
+
+// Issue 16 item 9: fps 1e-20 passed validation and the capture thread panicked converting
+// the frame interval to a Duration; fps 1e-9 stalled a real-time run.
+#[test]
+fn a_frame_interval_beyond_an_hour_is_rejected_at_the_fps_field() {
+    for fps in ["1e-20", "1e-9", "0.0002", "0.0", "-1.0", "1e5"] {
+        let (field, msg) = invalid_field(&GOOD.replace(
+            "(width: 64, height: 48)",
+            &format!("(width: 64, height: 48, fps: {fps})"),
+        ));
+        assert_eq!(field, "fps", "{fps}: {msg}");
+        assert!(msg.starts_with("bad.ron:5:"), "{msg}");
+        assert!(!msg.contains("00000000"), "no long decimals: {msg}");
+    }
+    // One frame an hour is the slowest accepted.
+    Scene::parse(
+        &GOOD.replace(
+            "(width: 64, height: 48)",
+            "(width: 64, height: 48, fps: 0.00028)",
+        ),
+        Path::new("ok.ron"),
+    )
+    .unwrap();
+}
+
+// Issue 16 item 11: NaN and inf motions rendered uniform grey; a NaN cylinder centre was
+// reported as "radius must be positive".
+#[test]
+fn non_finite_numbers_are_rejected_at_their_field() {
+    let cases = [
+        (
+            "motion: Constant((translation: (NaN, 0.0, 0.0))),",
+            "translation",
+        ),
+        (
+            "motion: Constant((rotation_deg: (0.0, inf, 0.0))),",
+            "rotation_deg",
+        ),
+        (
+            "motion: Sequence([(translation: (1.0, 0.0, 0.0)), (translation: (0.0, -inf, 0.0))]),",
+            "translation",
+        ),
+    ];
+    for (motion, field) in cases {
+        let text = GOOD.replace("geometry:", &format!("{motion}\n    geometry:"));
+        let (got, msg) = invalid_field(&text);
+        assert_eq!(got, field, "{msg}");
+        assert!(msg.contains("finite"), "{msg}");
+    }
+    let cylinder = GOOD.replace(
+        "Plane(distance: 150.0)",
+        "Cylinder(radius: 100.0, centre: NaN)",
+    );
+    let (field, msg) = invalid_field(&cylinder);
+    assert_eq!(field, "centre", "{msg}");
+    assert!(!msg.contains("radius must be positive"), "{msg}");
+    for (from, to, field) in [
+        ("square: 24.0", "square: inf", "square"),
+        ("rmax_px: 100.0", "rmax_px: NaN", "rmax_px"),
+        (
+            "rmax_px: 100.0",
+            "rmax_px: 100.0, center: Some((NaN, 3.0))",
+            "center",
+        ),
+    ] {
+        let (got, msg) = invalid_field(&GOOD.replace(from, to));
+        assert_eq!(got, field, "{msg}");
+    }
+}
+
+// Issue 16 (minor): YUYV and UYVY carry one chroma pair per two pixels of a row.
+#[test]
+fn odd_width_yuyv_and_uyvy_scenes_are_rejected() {
+    for format in ["YUYV", "UYVY"] {
+        let (field, msg) = invalid_field(&GOOD.replace(
+            "(width: 64, height: 48)",
+            &format!("(width: 63, height: 48, format: \"{format}\")"),
+        ));
+        assert_eq!(field, "format", "{msg}");
+        assert!(msg.contains("even width") && msg.contains("63"), "{msg}");
+        Scene::parse(
+            &GOOD.replace(
+                "(width: 64, height: 48)",
+                &format!("(width: 64, height: 47, format: \"{format}\")"),
+            ),
+            Path::new("ok.ron"),
+        )
+        .unwrap();
     }
 }

@@ -7,16 +7,14 @@
 use fovea::calib::Calibration;
 use fovea::model::RadialLens;
 use fovea::remap::{Image, InputLayout, Interp, PixelKind};
-use fovea::view::{
-    parse_config, Camera, Projector, View, ViewConfig, ViewError, ViewKind, ViewSpec,
-};
+use fovea::view::{parse_config, Camera, View, ViewConfig, ViewError, ViewKind, ViewSpec};
 use std::f64::consts::TAU;
 use std::path::Path;
 
 fn camera(w: u32, h: u32) -> Camera {
     let text = include_str!("../calib/example-waf.ron");
     let c = Calibration::from_ron(text, Path::new("example-waf.ron")).unwrap();
-    c.scaled_to(w, h).unwrap().camera()
+    c.for_frame(w, h).unwrap().camera()
 }
 
 /// Render `g(X, Y)` on the plane (X, Y = tan θ (cos φ, sin φ)) through `cam`.
@@ -25,7 +23,7 @@ fn planar(cam: &Camera, g: impl Fn(f64, f64) -> f64) -> Image {
     let mut img = Image::new(w, h, PixelKind::Gray8).unwrap();
     for (k, p) in img.data.iter_mut().enumerate() {
         let (u, v) = ((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
-        if let Some((theta, phi)) = cam.unproject(u, v) {
+        if let Ok((theta, phi)) = cam.unproject_angles(glam::DVec2::new(u, v)) {
             let t = theta.tan();
             *p = g(t * phi.cos(), t * phi.sin()).round().clamp(0.0, 255.0) as u8;
         }
@@ -331,9 +329,19 @@ fn tiny_and_huge_views_never_panic() {
             assert_eq!(out.width * out.height, view.width() * view.height());
         }
     }
-    // Huge: a typed error from the LUT, not an allocation abort.
-    let huge = View::new(&spec(ViewKind::Fovea { size: Some(65_536) }), &cam).unwrap();
-    assert!(matches!(huge.lut(), Err(ViewError::Remap { .. })));
+    // Huge: a typed error from the spec, before anything is allocated (issue 16 item 7:
+    // the LUT's own limit came only after the view was accepted).
+    let huge = View::new(&spec(ViewKind::Fovea { size: Some(65_536) }), &cam);
+    match huge {
+        Err(e @ ViewError::TooLarge { .. }) => {
+            assert!(
+                e.to_string()
+                    .contains(&fovea::view::MAX_VIEW_PIXELS.to_string()),
+                "{e}"
+            )
+        }
+        other => panic!("{other:?}"),
+    }
     let too_big = spec(ViewKind::Polar {
         rings: Some(70_000),
         sectors: None,

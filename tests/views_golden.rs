@@ -39,7 +39,7 @@ fn small_views_match_their_golden_checksums() {
     let text = include_str!("../calib/example-waf.ron");
     let calib = Calibration::from_ron(text, Path::new("example-waf.ron"))
         .unwrap()
-        .scaled_to(64, 48)
+        .for_frame(64, 48)
         .unwrap();
     let cam = calib.camera();
     let frame = fovea::view::scene::render(&cam, PixelKind::Rgb8).unwrap();

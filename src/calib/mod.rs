@@ -15,13 +15,34 @@
 //! ```
 //!
 //! Every error names the file, the line and the field: syntax errors carry RON's position;
-//! a value that parses but is invalid (a folding polynomial, a centre off the sensor)
-//! is reported at the line where its field is written.
+//! a value that parses but is invalid (a folding polynomial, a centre off the sensor, a
+//! polynomial whose `r(θmax)` is not 1) is reported at the line where its field is written
+//! (located by [`ron_error`], the helper every RON file of the crate uses).
+//!
+//! A validated [`Calibration`] holds the one camera model of the crate,
+//! [`crate::model::Camera`]; [`Calibration::for_frame`] is the one rule for using it on
+//! frames of another size, and [`Calibration::from_intrinsics`] the one place a fit's
+//! result becomes a calibration (validated as a file is).
 
-use crate::model::{Lens, ModelError, RadialLens, WafLens};
-use crate::view::Camera;
+pub mod ron_error;
+
+use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
+use glam::DVec2;
+use ron_error::{field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+
+/// How far `r(θmax) = a0 θmax³ + a1 θmax² + a2 θmax` may be from 1 (the normalisation of
+/// `a`, MODEL.md): 1e-3 admits coefficients rounded to four decimals, and is 0.5 px at
+/// `rmax_px` = 500.
+pub const R_MAX_TOLERANCE: f64 = 1e-3;
+
+/// Smallest `rmax_px` accepted, pixels: an image circle of less than a pixel has no image.
+pub const MIN_RMAX_PX: f64 = 1.0;
+
+/// Largest `rmax_px` accepted, as a multiple of the sensor's larger side (a lens whose
+/// image circle is so large that the sensor sees a sliver of its centre is a wrong file).
+pub const MAX_RMAX_PER_SIDE: f64 = 4.0;
 
 /// The calibration of one WAF camera, as written in its file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -50,13 +71,14 @@ pub struct CalibrationFile {
     pub pixel_aspect: f64,
 }
 
-/// A validated calibration.
+/// A validated calibration: the file's values and the camera they describe.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Calibration {
     /// The values as written.
     pub file: CalibrationFile,
-    /// The lens polynomial (validated strictly increasing on `[0, θmax]`).
+    /// The lens polynomial (validated strictly increasing on `[0, θmax]`, r(θmax) = 1).
     pub lens: WafLens,
+    camera: Camera,
 }
 
 /// Why a calibration could not be loaded.
@@ -83,6 +105,20 @@ pub enum CalibError {
         /// What the parser expected.
         message: String,
     },
+    /// A calibration used on frames of another aspect ratio.
+    #[error(
+        "the frames are {}×{} but the calibration is for {}×{}, another aspect ratio: a \
+         calibration is used on frames of its own size or scaled to one of the same aspect \
+         ratio; calibrate the camera at {}×{} or capture at a size with the calibration's \
+         aspect ratio",
+        frame.0, frame.1, calibration.0, calibration.1, frame.0, frame.1
+    )]
+    FrameSize {
+        /// The calibration's sensor size.
+        calibration: (u32, u32),
+        /// The frames' size.
+        frame: (u32, u32),
+    },
     /// A field parses but its value is invalid.
     #[error("{}:{line}: field `{field}`: {message}", path.display())]
     Invalid {
@@ -100,20 +136,24 @@ pub enum CalibError {
 impl Calibration {
     /// Read and validate a calibration file.
     pub fn load(path: &Path) -> Result<Calibration, CalibError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CalibError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| CalibError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Self::from_ron(&text, path)
     }
 
     /// Parse and validate calibration text; `origin` names it in errors.
     pub fn from_ron(text: &str, origin: &Path) -> Result<Calibration, CalibError> {
-        let file: CalibrationFile = ron::from_str(text).map_err(|e| CalibError::Parse {
-            path: origin.to_path_buf(),
-            line: e.position.line,
-            column: e.position.col,
-            message: e.code.to_string(),
+        let file: CalibrationFile = ron::from_str(text).map_err(|e| {
+            let (line, column, message) = parse_error_position(&e);
+            CalibError::Parse {
+                path: origin.to_path_buf(),
+                line,
+                column,
+                message,
+            }
         })?;
         Self::validate(file, text, origin)
     }
@@ -126,7 +166,7 @@ impl Calibration {
     ) -> Result<Calibration, CalibError> {
         let invalid = |field: &'static str, message: String| CalibError::Invalid {
             path: origin.to_path_buf(),
-            line: field_line(text, field),
+            line: field_position(text, field).map_or(0, |(line, _)| line),
             field,
             message,
         };
@@ -158,12 +198,15 @@ impl Calibration {
                 ),
             ));
         }
-        if !(file.rmax_px.is_finite() && file.rmax_px > 0.0 && file.rmax_px <= 4.0 * w.max(h)) {
+        let rmax_limit = MAX_RMAX_PER_SIDE * w.max(h);
+        if !(file.rmax_px.is_finite() && file.rmax_px >= MIN_RMAX_PX && file.rmax_px <= rmax_limit)
+        {
             return Err(invalid(
                 "rmax_px",
                 format!(
-                    "{} must be a positive number of pixels (at most 4 × the sensor's larger side)",
-                    file.rmax_px
+                    "{} must be the image height of θmax in pixels, between {MIN_RMAX_PX} and \
+                     {rmax_limit} ({MAX_RMAX_PER_SIDE} × the sensor's larger side)",
+                    crate::model::fmt_number(file.rmax_px)
                 ),
             ));
         }
@@ -192,38 +235,88 @@ impl Calibration {
             };
             invalid(field, e.to_string())
         })?;
-        Ok(Calibration { file, lens })
+        let r_max = lens.r_max();
+        if (r_max - 1.0).abs() > R_MAX_TOLERANCE {
+            return Err(invalid(
+                "a",
+                format!(
+                    "r(θmax) = a0·θmax³ + a1·θmax² + a2·θmax = {} but must be 1 (within \
+                     {R_MAX_TOLERANCE}): `a` is normalised so that rmax_px is the image height \
+                     of θmax; divide a by {} or correct rmax_px",
+                    crate::model::fmt_number(r_max),
+                    crate::model::fmt_number(r_max)
+                ),
+            ));
+        }
+        let camera = Camera::new(
+            Lens::Waf(lens.clone()),
+            (file.width as usize, file.height as usize),
+            DVec2::new(file.cx, file.cy),
+            file.rmax_px,
+            file.pixel_aspect,
+        )
+        .map_err(|e| invalid("rmax_px", e.to_string()))?;
+        Ok(Calibration { file, lens, camera })
+    }
+
+    /// A fit's result as a calibration of a `width × height` sensor, validated by the rules
+    /// a file is held to: `rmax_px = r_px(θmax)` and `a = (k3, k2, k1) / rmax_px`.
+    pub fn from_intrinsics(
+        intrinsics: &WafIntrinsics,
+        (width, height): (u32, u32),
+        description: &str,
+    ) -> Result<Calibration, CalibError> {
+        let rmax_px = intrinsics.rmax_px();
+        let [k1, k2, k3] = intrinsics.k;
+        let file = CalibrationFile {
+            description: description.to_string(),
+            width,
+            height,
+            cx: intrinsics.cx,
+            cy: intrinsics.cy,
+            rmax_px,
+            theta_max_deg: intrinsics.theta_max.to_degrees(),
+            a: [k3, k2, k1].map(|k| k / rmax_px),
+            pixel_aspect: intrinsics.pixel_aspect,
+        };
+        let origin = PathBuf::from(format!("<fit: {description}>"));
+        Self::validate(file, "", &origin)
     }
 
     /// The camera this calibration describes.
     pub fn camera(&self) -> Camera {
-        Camera {
-            lens: Lens::Waf(self.lens.clone()),
-            width: self.file.width as usize,
-            height: self.file.height as usize,
-            cx: self.file.cx,
-            cy: self.file.cy,
-            rmax_px: self.file.rmax_px,
-            pixel_aspect: self.file.pixel_aspect,
-        }
+        self.camera.clone()
     }
 
-    /// The same lens on a sensor resized to `width × height` (centre and rmax scaled with
-    /// the width), e.g. a 1280 × 960 calibration used on 640 × 480 frames.
-    pub fn scaled_to(&self, width: u32, height: u32) -> Result<Calibration, CalibError> {
-        let sx = f64::from(width) / f64::from(self.file.width);
-        let sy = f64::from(height) / f64::from(self.file.height);
+    /// The calibration for frames of `width × height`: the one rule of the crate.
+    ///
+    /// - The calibration's own size: itself.
+    /// - The same aspect ratio (`width · cal_height = height · cal_width`, exactly, in
+    ///   integers): the same lens on the sensor scaled by `width / cal_width` — the optical
+    ///   centre and `rmax_px` are scaled, the polynomial and pixel aspect kept (a binned or
+    ///   scaled readout of the calibrated sensor).
+    /// - Another aspect ratio: [`CalibError::FrameSize`] naming both sizes. Such frames
+    ///   are a crop or a different sensor mode, which a scale cannot describe.
+    pub fn for_frame(&self, width: u32, height: u32) -> Result<Calibration, CalibError> {
+        let (cw, ch) = self.size();
+        if (cw, ch) == (width, height) {
+            return Ok(self.clone());
+        }
+        if u64::from(width) * u64::from(ch) != u64::from(height) * u64::from(cw) {
+            return Err(CalibError::FrameSize {
+                calibration: (cw, ch),
+                frame: (width, height),
+            });
+        }
+        let scale = f64::from(width) / f64::from(cw);
         let mut file = self.file.clone();
         file.width = width;
         file.height = height;
-        file.cx *= sx;
-        file.cy *= sy;
-        file.rmax_px *= sx;
-        if (sx - sy).abs() > 1e-12 {
-            file.pixel_aspect *= sy / sx;
-        }
+        file.cx *= scale;
+        file.cy *= scale;
+        file.rmax_px *= scale;
         let origin = PathBuf::from(format!(
-            "<{} scaled to {width}×{height}>",
+            "<calibration \"{}\" scaled from {cw}×{ch} to {width}×{height}>",
             self.file.description
         ));
         Self::validate(file, "", &origin)
@@ -243,24 +336,6 @@ impl Calibration {
 
 fn one() -> f64 {
     1.0
-}
-
-/// The 1-based line where `field:` is first written in `text` (0 if it is not there).
-fn field_line(text: &str, field: &str) -> usize {
-    for (n, line) in text.lines().enumerate() {
-        let code = line.split("//").next().unwrap_or("");
-        let mut rest = code;
-        while let Some(k) = rest.find(field) {
-            let before = rest[..k].chars().next_back();
-            let after = rest[k + field.len()..].trim_start();
-            let ident = |c: char| c.is_alphanumeric() || c == '_';
-            if !before.is_some_and(ident) && after.starts_with(':') {
-                return n + 1;
-            }
-            rest = &rest[k + field.len()..];
-        }
-    }
-    0
 }
 
 #[cfg(test)]
@@ -313,9 +388,83 @@ mod tests {
     #[test]
     fn scaling_keeps_the_lens() {
         let c = Calibration::from_ron(EXAMPLE, Path::new("x")).unwrap();
-        let s = c.scaled_to(640, 480).unwrap();
+        let s = c.for_frame(640, 480).unwrap();
         assert_eq!(s.file.cx, c.file.cx / 2.0);
         assert_eq!(s.file.rmax_px, c.file.rmax_px / 2.0);
         assert_eq!(s.file.pixel_aspect, c.file.pixel_aspect);
+        assert_eq!(c.for_frame(1280, 960).unwrap(), c);
+        // Another aspect ratio: both sizes named, no silent stretch.
+        let e = c.for_frame(640, 360).unwrap_err();
+        assert!(matches!(
+            e,
+            CalibError::FrameSize {
+                calibration: (1280, 960),
+                frame: (640, 360)
+            }
+        ));
+        let msg = e.to_string();
+        assert!(msg.contains("640×360") && msg.contains("1280×960"), "{msg}");
+    }
+
+    fn invalid_field(text: &str) -> (&'static str, String) {
+        match Calibration::from_ron(text, Path::new("bad.ron")) {
+            Err(e @ CalibError::Invalid { field, line, .. }) => {
+                assert!(line > 0, "{e}");
+                (field, e.to_string())
+            }
+            Err(e) => panic!("unexpected {e}"),
+            Ok(_) => panic!("accepted {text}"),
+        }
+    }
+
+    // Issue 16 item 12: each of these was accepted before r(θmax) = 1 and the rmax_px
+    // bounds were checked.
+    #[test]
+    fn polynomial_contradicting_rmax_is_rejected() {
+        for a in [
+            "a: (0, 0, 100)",
+            "a: (0.2646, -1.2751, 2.1)",
+            "a: (0, 0, 1e90)",
+        ] {
+            let (field, msg) = invalid_field(&EXAMPLE.replace("a: (0.2646, -1.2751, 2.0)", a));
+            assert_eq!(field, "a", "{msg}");
+            assert!(msg.contains("must be 1"), "{msg}");
+        }
+        // Beyond what r′ can be evaluated for: the coefficient limit, and no 309-digit
+        // decimal in the message.
+        let (field, msg) =
+            invalid_field(&EXAMPLE.replace("a: (0.2646, -1.2751, 2.0)", "a: (0, 0, 1e308)"));
+        assert_eq!(field, "a", "{msg}");
+        assert!(msg.len() < 400 && msg.contains("1e308"), "{msg}");
+    }
+
+    #[test]
+    fn absurd_rmax_is_rejected() {
+        for r in [
+            "rmax_px: 1e-300",
+            "rmax_px: 0.5",
+            "rmax_px: 1e300",
+            "rmax_px: 5121.0",
+        ] {
+            let (field, msg) = invalid_field(&EXAMPLE.replace("rmax_px: 470.0", r));
+            assert_eq!(field, "rmax_px", "{msg}");
+        }
+    }
+
+    #[test]
+    fn a_fit_result_becomes_a_validated_calibration() {
+        let c = Calibration::from_ron(EXAMPLE, Path::new("x")).unwrap();
+        let k = c.camera().waf_intrinsics().unwrap();
+        let back = Calibration::from_intrinsics(&k, c.size(), "refit").unwrap();
+        assert!((back.file.rmax_px - c.file.rmax_px * c.lens.r_max()).abs() < 1e-9);
+        for (a, b) in back.file.a.iter().zip(&c.file.a) {
+            assert!((a / b - 1.0).abs() < R_MAX_TOLERANCE);
+        }
+        // A folded trial step is refused when it becomes a calibration.
+        let folded = WafIntrinsics {
+            k: [k.k[0], -4.0 * k.k[0], k.k[2]],
+            ..k
+        };
+        assert!(Calibration::from_intrinsics(&folded, c.size(), "folded").is_err());
     }
 }

@@ -4,9 +4,9 @@ use super::plot::{draw_panels, ensure_font, Panel, Series, PALETTE};
 use super::{print_json, print_out, table};
 use anyhow::{anyhow, Context, Result};
 use clap::{Args, Subcommand, ValueEnum};
+use fovea::model::Camera;
 use fovea::sim::flow::{self, FlowConfig, FlowMotion, FlowReport, FlowVector};
 use fovea::sim::render::{polar_position, render_plane, render_plane_polar, Checkerboard};
-use fovea::sim::SimCamera;
 use plotters::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -57,13 +57,15 @@ pub fn run(cmd: ExperimentCommand) -> Result<()> {
         MotionArg::Forward => FlowMotion::Forward,
         MotionArg::Rotation => FlowMotion::Rotation,
     };
-    if let Some(r) = args.vcs {
-        if !(r.is_finite() && r > 0.0) {
-            anyhow::bail!("--vcs {r}: the cylinder radius must be a positive number");
-        }
-    }
     let config = FlowConfig::default();
-    let report = flow::run(motion, &config, args.vcs)?;
+    // The library checks the radius (finite, within 1e-6 … 1e6 × L) and says why.
+    let report = flow::run(motion, &config, args.vcs).map_err(|e| match e {
+        flow::FlowError::Setting {
+            setting: "vcs_radius",
+            ..
+        } => anyhow!("--vcs: {e}"),
+        e => e.into(),
+    })?;
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         write_pictures(&report, dir)?;
@@ -178,7 +180,7 @@ fn write_pictures(report: &FlowReport, dir: &Path) -> Result<()> {
     let target = Checkerboard {
         square: report.distance * config.boundaries_deg[3].to_radians().tan() / 12.0,
     };
-    let lenses: [(&SimCamera, &[FlowVector], &str); 2] = [
+    let lenses: [(&Camera, &[FlowVector], &str); 2] = [
         (&adwaf_cam, &report.adwaf, "AdWAF"),
         (&phc_cam, &report.phc, "PHC"),
     ];

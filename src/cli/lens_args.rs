@@ -2,6 +2,7 @@
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use fovea::model::paper::{FIG4_DEG, FIG8_DEG};
 use fovea::model::{Lens, LensKind, LensSpec};
 
 /// The synthetic WAF polynomial shipped in `calib/example-waf.ron` (θmax = 60°).
@@ -92,12 +93,14 @@ impl LensArgs {
     /// The lens description these flags make.
     pub fn spec(&self) -> Result<LensSpec> {
         self.check_flags()?;
-        let theta_max_deg = self.theta_max.unwrap_or(60.0);
+        let theta_max_deg = self.theta_max.unwrap_or(FIG4_DEG[3]);
+        let [f4_t0, f4_t1, f4_t2, _] = FIG4_DEG;
+        let [f8_t0, f8_t1, _, _] = FIG8_DEG;
         Ok(match self.lens {
             LensKind::Adwaf => LensSpec::AdWaf {
-                theta0_deg: self.theta0.unwrap_or(9.826),
-                theta1_deg: self.theta1.unwrap_or(19.107),
-                theta2_deg: self.theta2.unwrap_or(34.715),
+                theta0_deg: self.theta0.unwrap_or(f4_t0),
+                theta1_deg: self.theta1.unwrap_or(f4_t1),
+                theta2_deg: self.theta2.unwrap_or(f4_t2),
                 theta_max_deg,
                 c: match &self.c {
                     Some(c) => fixed::<4>("c", c)?,
@@ -105,7 +108,7 @@ impl LensArgs {
                 },
             },
             LensKind::Lp => LensSpec::Lp {
-                theta0_deg: self.theta0.unwrap_or(9.826),
+                theta0_deg: self.theta0.unwrap_or(f4_t0),
                 theta_max_deg,
             },
             LensKind::Fe => LensSpec::Fe { theta_max_deg },
@@ -118,8 +121,8 @@ impl LensArgs {
                 },
             },
             LensKind::Klens => LensSpec::K {
-                theta0_deg: self.theta0.unwrap_or(2.584),
-                theta1_deg: self.theta1.unwrap_or(20.0),
+                theta0_deg: self.theta0.unwrap_or(f8_t0),
+                theta1_deg: self.theta1.unwrap_or(f8_t1),
                 theta_max_deg,
                 fk1: self.fk1,
             },

@@ -22,7 +22,7 @@ pub enum ModelCommand {
 pub struct CurveArgs {
     #[command(flatten)]
     lens: LensArgs,
-    /// Number of samples, 0 … θmax inclusive (at least 2).
+    /// Number of samples, 0 … θmax inclusive: 2 to 1000000.
     #[arg(long, default_value_t = 101)]
     samples: usize,
     /// Print JSON instead of a table.
@@ -93,9 +93,16 @@ struct CurveOut {
     points: Vec<CurvePoint>,
 }
 
+/// Most samples `model curve` takes: a million rows is far beyond any plot, and bounds
+/// the table it builds (about 100 bytes a row) to ~100 MB.
+pub const MAX_CURVE_SAMPLES: usize = 1_000_000;
+
 fn curve(args: CurveArgs) -> Result<()> {
-    if args.samples < 2 {
-        bail!("--samples {} : need at least 2 (0 and θmax)", args.samples);
+    if !(2..=MAX_CURVE_SAMPLES).contains(&args.samples) {
+        bail!(
+            "--samples {}: must be between 2 (0 and θmax) and {MAX_CURVE_SAMPLES}",
+            args.samples
+        );
     }
     let (spec, lens) = args.lens.build()?;
     let theta_max = lens.theta_max();

@@ -110,9 +110,14 @@ fn magnification_panels(lenses: &[(String, &dyn RadialLens, bool)]) -> Vec<Panel
         .collect()
 }
 
+/// "θ0 9.826°, θ1 19.107°, …" from the paper's constants.
+fn boundaries([t0, t1, t2, tm]: [f64; 4]) -> String {
+    format!("θ0 {t0}°, θ1 {t1}°, θ2 {t2}°, θmax {tm}°")
+}
+
 fn fig4() -> Result<(String, Vec<Panel>)> {
     let (adwaf, lp) = paper::fig4_models()?;
-    let tm = 60f64.to_radians();
+    let tm = paper::FIG4_DEG[3].to_radians();
     let c = paper::adwaf_vs_lp()?
         .ours
         .iter()
@@ -132,14 +137,17 @@ fn fig4() -> Result<(String, Vec<Panel>)> {
         ("WAF lens (synthetic example)".into(), &waf, false),
     ];
     Ok((
-        "Fig. 4: AdWAF and other lenses (θ0 9.826°, θ1 19.107°, θ2 34.715°, θmax 60°)".into(),
+        format!(
+            "Fig. 4: AdWAF and other lenses ({})",
+            boundaries(paper::FIG4_DEG)
+        ),
         magnification_panels(&lenses),
     ))
 }
 
 fn fig8() -> Result<(String, Vec<Panel>)> {
     let (adwaf, klens) = paper::fig8_models()?;
-    let tm = 60f64.to_radians();
+    let tm = paper::FIG8_DEG[3].to_radians();
     let fe = FishEye::new(tm)?;
     let phc = Pinhole::new(tm)?;
     let lenses: Vec<(String, &dyn RadialLens, bool)> = vec![
@@ -149,7 +157,7 @@ fn fig8() -> Result<(String, Vec<Panel>)> {
         ("PHC lens".into(), &phc, true),
     ];
     Ok((
-        "Fig. 8: AdWAF and K lens (θ0 2.584°, θ1 20°, θ2 34.715°, θmax 60°)".into(),
+        format!("Fig. 8: AdWAF and K lens ({})", boundaries(paper::FIG8_DEG)),
         magnification_panels(&lenses),
     ))
 }
@@ -164,10 +172,14 @@ fn fig12() -> Result<(String, Vec<Panel>)> {
     let lenses: Vec<(String, &dyn RadialLens, bool)> = vec![
         ("AdWAF".into(), &adwaf, false),
         ("LP lens".into(), &lp, true),
-        ("K lens (θ1 = 20°)".into(), &klens, false),
+        (
+            format!("K lens (θ1 = {}°)", paper::FIG8_DEG[1]),
+            &klens,
+            false,
+        ),
         // Identical to the slope-continuous K lens with θ1 = 34.715° (a test checks it).
         (
-            "AdWAF as K lens (θ0 = θ1 = 2.584°, θ2 = 34.715°)".into(),
+            format!("AdWAF as K lens (θ0 = θ1 = {t0}°, θ2 = {t2}°)"),
             &k_as_adwaf,
             false,
         ),
@@ -187,7 +199,10 @@ fn fig12() -> Result<(String, Vec<Panel>)> {
         })
         .collect();
     Ok((
-        "Fig. 12(b): Δr = r(h) − r(0.95 h) (θ0 2.584°, θ1 20°, θ2 34.715°, θmax 60°)".into(),
+        format!(
+            "Fig. 12(b): Δr = r(h) − r({DELTA_R_SCALE} h) ({})",
+            boundaries(paper::FIG8_DEG)
+        ),
         vec![Panel {
             title: "scale invariance: Δr constant ⇔ scale-invariant".into(),
             x_label: H_AXIS.to_string(),
@@ -210,6 +225,17 @@ pub fn draw(figure: Figure, out: &Path) -> Result<()> {
 
 /// Draw panels side by side under one title into a PNG, one legend on the first panel.
 pub(crate) fn draw_panels(title: &str, panels: &[Panel], out: &Path) -> Result<()> {
+    // plotters picks the encoder from the extension and reports anything else as a Debug
+    // dump of its backend error: say it plainly before drawing.
+    let png = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if !png {
+        anyhow::bail!(
+            "{}: plots are written as PNG; give a file name ending in .png",
+            out.display()
+        );
+    }
     ensure_font();
     if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

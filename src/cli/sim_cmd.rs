@@ -28,8 +28,11 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<()> {
-    let scene_text = std::fs::read_to_string(&args.scene)
-        .with_context(|| format!("reading {}", args.scene.display()))?;
+    let scene_text = fovea::calib::ron_error::read_to_string_limited(
+        &args.scene,
+        fovea::calib::ron_error::MAX_RON_FILE_BYTES,
+    )
+    .with_context(|| format!("reading {}", args.scene.display()))?;
     // Scene time stamps: the same scene makes the same file, byte for byte.
     let options = SimOptions {
         clock: SimClock::Scene,
@@ -85,8 +88,9 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let summary = recorder.finish()?;
-    println!(
-        "wrote {}: {} frames of {}, {} bytes; effects: {}",
+    // Through print_out: a closed stdout (`| true`, /dev/full) is an error, not a panic.
+    super::print_out(&format!(
+        "wrote {}: {} frames of {}, {} bytes; effects: {}\n",
         args.out.display(),
         summary.frames.first().copied().unwrap_or(0),
         info.format,
@@ -96,6 +100,5 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         } else {
             effects.join(", ")
         }
-    );
-    Ok(())
+    ))
 }

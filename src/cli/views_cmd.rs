@@ -56,24 +56,15 @@ pub(crate) fn load_config(path: Option<&Path>) -> Result<ViewConfig> {
     parse_config(&text).with_context(|| format!("in view configuration {}", path.display()))
 }
 
-/// The calibration for a frame of `width × height`.
+/// The calibration for a frame of `width × height`: [`Calibration::for_frame`], the one
+/// rule (the same size, or scaled to the same aspect ratio).
 pub(crate) fn calibration_for(
     calib: &Calibration,
     width: usize,
     height: usize,
 ) -> Result<Calibration> {
-    let (cw, ch) = calib.size();
-    if (cw as usize, ch as usize) == (width, height) {
-        return Ok(calib.clone());
-    }
-    let same_aspect = (cw as u64 * height as u64) == (ch as u64 * width as u64);
-    if !same_aspect {
-        bail!(
-            "the frame is {width}×{height} but the calibration is for {cw}×{ch} (another aspect \
-             ratio): give a frame from the calibrated camera"
-        );
-    }
-    Ok(calib.scaled_to(width as u32, height as u32)?)
+    let size = |v: usize| u32::try_from(v).context("frame size beyond 2³² pixels");
+    Ok(calib.for_frame(size(width)?, size(height)?)?)
 }
 
 pub fn run_views(args: ViewsArgs) -> Result<()> {
@@ -158,7 +149,8 @@ pub struct LensImageArgs {
     pub target: PathBuf,
     #[command(flatten)]
     pub lens: LensArgs,
-    /// Image height of θmax in the output, pixels (the output is 2·rmax square).
+    /// Image height of θmax in the output, pixels: 1 to 2048 (the output is a 2·rmax
+    /// square, at most the 4096 × 4096 a view may have).
     #[arg(long)]
     pub rmax: f64,
     /// Output PNG.
@@ -174,8 +166,13 @@ pub struct LensImageArgs {
 
 pub fn run_lens_image(args: LensImageArgs) -> Result<()> {
     let (spec, lens) = args.lens.build()?;
-    if !(args.rmax.is_finite() && args.rmax >= 1.0 && args.rmax <= 16384.0) {
-        bail!("--rmax {} must be between 1 and 16384 pixels", args.rmax);
+    const MAX_RMAX: f64 = 2048.0;
+    if !(args.rmax.is_finite() && args.rmax >= 1.0 && args.rmax <= MAX_RMAX) {
+        bail!(
+            "--rmax {} must be between 1 and {MAX_RMAX} pixels (a view has at most {} pixels)",
+            fovea::model::fmt_number(args.rmax),
+            fovea::view::MAX_VIEW_PIXELS
+        );
     }
     let target = load_png(&args.target)?;
     let theta_max = lens.theta_max();

@@ -21,6 +21,7 @@
 //! `MODEL.md` (shared spec); each model's docs restate the formulas they evaluate.
 
 mod adwaf;
+pub mod camera;
 mod klens;
 mod lp;
 pub mod paper;
@@ -30,6 +31,9 @@ mod spec;
 mod waf;
 
 pub use adwaf::{AdWaf, AdWafRegion};
+pub use camera::{
+    Camera, ImagePoint, Pose, ProjectError, Projection, WafIntrinsics, WafProjection,
+};
 pub use klens::KLens;
 pub use lp::LpLens;
 pub use rf::{RfGrid, RfLayout, RfRing};
@@ -43,7 +47,11 @@ use std::f64::consts::FRAC_PI_2;
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum OutsideFov {
     /// An incident angle outside `[0, θmax]` (or NaN).
-    #[error("incident angle θ = {theta_deg}° is outside the field of view [0°, {theta_max_deg}°]")]
+    #[error(
+        "incident angle θ = {}° is outside the field of view [0°, {}°]",
+        fmt_number(*theta_deg),
+        fmt_number(*theta_max_deg)
+    )]
     Angle {
         /// The angle asked for, degrees.
         theta_deg: f64,
@@ -51,7 +59,11 @@ pub enum OutsideFov {
         theta_max_deg: f64,
     },
     /// An image height outside `[0, r(θmax)]` (or NaN).
-    #[error("image height r = {r} is outside the image [0, {r_max}] (normalised)")]
+    #[error(
+        "image height r = {} is outside the image [0, {}] (normalised)",
+        fmt_number(*r),
+        fmt_number(*r_max)
+    )]
     Height {
         /// The image height asked for (normalised).
         r: f64,
@@ -64,7 +76,7 @@ pub enum OutsideFov {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ModelError {
     /// A parameter violates a constraint of the model.
-    #[error("invalid lens parameter {param} = {value}: {constraint}")]
+    #[error("invalid lens parameter {param} = {}: {constraint}", fmt_number(*value))]
     InvalidParameter {
         /// Parameter name as the user writes it (`theta0`, `c2`, `a1`, …).
         param: &'static str,
@@ -77,8 +89,9 @@ pub enum ModelError {
     /// A WAF polynomial that is not strictly increasing on `[0, θmax]`.
     #[error(
         "the WAF polynomial is not strictly increasing on [0°, {theta_max_deg}°]: \
-         r′(θ) = 3·a0·θ² + 2·a1·θ + a2 = {slope:e} ≤ 0 at θ = {theta_deg}° (the lens folds over there); \
-         check the calibration's a0, a1, a2 and θmax"
+         r′(θ) = 3·a0·θ² + 2·a1·θ + a2 reaches 0 at θ = {}° (r′ = {} there, zero to rounding; \
+         the lens folds over from there on); check the calibration's a0, a1, a2 and θmax",
+        fmt_number(*theta_deg), fmt_number(*slope)
     )]
     NotMonotonic {
         /// First angle in the field of view where `r′ ≤ 0`, degrees.
@@ -222,6 +235,18 @@ pub trait RadialLens: std::fmt::Debug + Send + Sync {
             theta_deg: theta.to_degrees(),
             theta_max_deg: self.theta_max().to_degrees(),
         }
+    }
+}
+
+/// A number for a message: the shortest decimal that reads back as `v` where that is
+/// short, exponent form otherwise (`1e300`, not a 301-digit integer; `1e-300`, not 300
+/// zeros).
+pub fn fmt_number(v: f64) -> String {
+    let a = v.abs();
+    if v == 0.0 || !v.is_finite() || (1e-4..1e9).contains(&a) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
     }
 }
 

@@ -3,6 +3,11 @@
 use super::{check_theta_max, finite, invalid, ModelError, RadialLens};
 use std::f64::consts::FRAC_PI_2;
 
+/// Largest magnitude of a WAF coefficient [`WafLens::new`] accepts: far beyond any
+/// normalised lens (`r(θmax) = 1`), small enough that `r` and `r′` cannot overflow on
+/// `[0, π/2]`.
+pub const MAX_COEFFICIENT: f64 = 1e100;
+
 /// A physical wide-angle foveated lens described by its calibrated polynomial
 ///
 /// ```text
@@ -40,6 +45,16 @@ impl WafLens {
         let theta_max = check_theta_max(theta_max, FRAC_PI_2)?;
         for (name, &ai) in ["a0", "a1", "a2"].iter().zip(&a) {
             finite(name, ai)?;
+            if ai.abs() > MAX_COEFFICIENT {
+                return Err(invalid(
+                    name,
+                    ai,
+                    format!(
+                        "WAF coefficients are limited to ±{MAX_COEFFICIENT:e} (a normalised \
+                         polynomial has r(θmax) = 1; beyond the limit r′ overflows)"
+                    ),
+                ));
+            }
         }
         if a[2] <= 0.0 {
             return Err(invalid(

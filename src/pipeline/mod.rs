@@ -670,13 +670,11 @@ impl ViewSet {
     }
 }
 
-/// The calibration for frames of `w × h`: as is, or scaled when only the resolution
-/// differs (same aspect ratio).
+/// The calibration for frames of `w × h`: the crate's one rule,
+/// [`Calibration::for_frame`] (as is, scaled for the same aspect ratio, an error
+/// otherwise).
 pub fn for_frame(calibration: &Calibration, w: u32, h: u32) -> Result<Calibration, CalibError> {
-    if calibration.size() == (w, h) {
-        return Ok(calibration.clone());
-    }
-    calibration.scaled_to(w, h)
+    calibration.for_frame(w, h)
 }
 
 struct ProcessCtx {

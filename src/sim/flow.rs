@@ -12,8 +12,8 @@
 //! - forward motion seen on a virtual cylindrical screen (VCS) of radius R: Δr versus θ
 //!   for both lenses (Fig. 17).
 
-use super::camera::{ImagePoint, Motion, SimCamera};
-use crate::model::{AdWaf, Lens, ModelError, Pinhole};
+use super::camera::Motion;
+use crate::model::{AdWaf, Camera, ImagePoint, Lens, ModelError, Pinhole};
 use glam::DVec3;
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -58,7 +58,7 @@ impl Default for FlowConfig {
     fn default() -> Self {
         FlowConfig {
             rmax_px: 256.0,
-            boundaries_deg: [9.826, 19.107, 34.715, 60.0],
+            boundaries_deg: crate::model::paper::FIG4_DEG,
             n_theta: 120,
             n_phi: 36,
         }
@@ -136,14 +136,69 @@ pub struct FlowReport {
     pub vcs: Vec<VcsCurve>,
 }
 
+/// Why the study cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlowError {
+    /// The lenses of the configuration are invalid.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// A setting out of its range.
+    #[error("{setting} = {}: {constraint}", crate::model::fmt_number(*value))]
+    Setting {
+        /// The setting (`vcs_radius`, `n_theta`, …).
+        setting: &'static str,
+        /// Its value.
+        value: f64,
+        /// What it must satisfy.
+        constraint: String,
+    },
+}
+
+/// Range of the VCS radius as a multiple of the target distance L. The curves depend on
+/// Ty/R only, so any radius gives the same figures mathematically; outside this range the
+/// cylinder's points under- or overflow in f64 (a radius of 1e-200 squares to zero).
+pub const VCS_RADIUS_RANGE: (f64, f64) = (1e-6, 1e6);
+
+/// Most object points the study samples (`n_theta · n_phi`).
+pub const MAX_FLOW_POINTS: usize = 1_000_000;
+
+impl FlowConfig {
+    fn check(&self) -> Result<(), FlowError> {
+        let setting = |setting, value: f64, constraint: String| FlowError::Setting {
+            setting,
+            value,
+            constraint,
+        };
+        if !(self.rmax_px.is_finite() && self.rmax_px >= 1.0 && self.rmax_px <= 65536.0) {
+            return Err(setting(
+                "rmax_px",
+                self.rmax_px,
+                "must be between 1 and 65536 pixels".into(),
+            ));
+        }
+        let n = self.n_theta.saturating_mul(self.n_phi);
+        if self.n_theta == 0 || self.n_phi == 0 || n > MAX_FLOW_POINTS {
+            return Err(setting(
+                "n_theta",
+                self.n_theta as f64,
+                format!(
+                    "n_theta × n_phi = {} × {} must be between 1 and {MAX_FLOW_POINTS} points",
+                    self.n_theta, self.n_phi
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// The two cameras of the study.
-pub fn cameras(config: &FlowConfig) -> Result<(SimCamera, SimCamera), ModelError> {
+pub fn cameras(config: &FlowConfig) -> Result<(Camera, Camera), ModelError> {
     let [t0, t1, t2, tm] = config.boundaries_deg;
     let adwaf = AdWaf::from_degrees(t0, t1, t2, tm, [1.0; 4])?;
     let phc = Pinhole::new(tm.to_radians())?;
     Ok((
-        SimCamera::centred(Lens::AdWaf(adwaf), config.rmax_px),
-        SimCamera::centred(Lens::Phc(phc), config.rmax_px),
+        Camera::centred(Lens::AdWaf(adwaf), config.rmax_px)?,
+        Camera::centred(Lens::Phc(phc), config.rmax_px)?,
     ))
 }
 
@@ -157,9 +212,9 @@ fn wrap_deg(d: f64) -> f64 {
     d
 }
 
-fn flow_of(camera: &SimCamera, motion: &Motion, object: DVec3) -> Option<FlowVector> {
-    let before = camera.project(object)?;
-    let after = camera.project(motion.apply(object))?;
+fn flow_of(camera: &Camera, motion: &Motion, object: DVec3) -> Option<FlowVector> {
+    let before = camera.project_point(object).ok()?;
+    let after = camera.project_point(motion.apply(object)).ok()?;
     Some(FlowVector {
         object,
         before,
@@ -219,15 +274,33 @@ fn relative_spread(values: &[f64]) -> (f64, f64) {
 
 const UNIFORM: f64 = 1e-9;
 
-/// Run the study for one motion; `vcs_radius` adds the VCS curves (Ty/R = 0.1 and 0.2).
+/// Run the study for one motion; `vcs_radius` adds the VCS curves (Ty/R = 0.1 and 0.2)
+/// and must lie in [`VCS_RADIUS_RANGE`] times the target distance L.
 pub fn run(
     motion: FlowMotion,
     config: &FlowConfig,
     vcs_radius: Option<f64>,
-) -> Result<FlowReport, ModelError> {
+) -> Result<FlowReport, FlowError> {
+    config.check()?;
     let (adwaf_cam, phc_cam) = cameras(config)?;
     let tm = config.boundaries_deg[3].to_radians();
     let distance = config.rmax_px / tm.tan();
+    if let Some(r) = vcs_radius {
+        let (lo, hi) = (VCS_RADIUS_RANGE.0 * distance, VCS_RADIUS_RANGE.1 * distance);
+        if !(r.is_finite() && r >= lo && r <= hi) {
+            return Err(FlowError::Setting {
+                setting: "vcs_radius",
+                value: r,
+                constraint: format!(
+                    "the cylinder radius must be positive, between {} and {} (1e-6 … 1e6 × the \
+                     target distance L = {}); the curves depend on Ty/R only",
+                    crate::model::fmt_number(lo),
+                    crate::model::fmt_number(hi),
+                    crate::model::fmt_number(distance)
+                ),
+            });
+        }
+    }
     let camera_motion = motion.motion(distance);
     let points = target_points(config, distance);
     // Only points both lenses see before and after: the same object points for both.
@@ -397,7 +470,7 @@ pub fn run(
 /// forward steps Ty = 0.1 R and 0.2 R (Fig. 17).
 fn vcs_curves(
     config: &FlowConfig,
-    cams: &[(&SimCamera, &str)],
+    cams: &[(&Camera, &str)],
     radius: f64,
     claims: &mut Vec<FlowClaim>,
 ) -> Vec<VcsCurve> {
@@ -428,8 +501,9 @@ fn vcs_curves(
                 variation: max / min,
             });
         }
-        let n = curves.len();
-        let (a, p) = (&curves[n - 2], &curves[n - 1]);
+        let [.., a, p] = curves.as_slice() else {
+            continue;
+        };
         claims.push(FlowClaim {
             claim: format!("on the VCS (Ty/R = {ratio}) AdWAF evens out Δr against the pinhole"),
             value: a.variation / p.variation,

@@ -1,6 +1,7 @@
-//! Scene simulation: a lens of the model trait on an ideal sensor, camera motion (eq. 29),
-//! exact rendering of targets with only the effects a scene asks for, ground truth
-//! (checkerboard corners, true flow), and the paper's optical-flow study.
+//! Scene simulation: the crate's camera model ([`crate::model::Camera`], any lens, any
+//! pixel aspect) on an ideal sensor, camera motion (eq. 29) as rigid poses
+//! ([`crate::model::Pose`]), exact rendering of targets with only the effects a scene asks
+//! for, ground truth (checkerboard corners, true flow), and the paper's optical-flow study.
 //!
 //! No devices or threads leak out: scene files and target images are read by
 //! [`scene::Scene::load`]; rendering is pure computation (it splits rows over scoped threads
@@ -12,8 +13,8 @@ pub mod render;
 pub mod scene;
 pub mod simulator;
 
-pub use camera::{ImagePoint, Motion, SimCamera};
-pub use flow::{FlowConfig, FlowMotion, FlowReport};
+pub use camera::Motion;
+pub use flow::{FlowConfig, FlowError, FlowMotion, FlowReport};
 pub use render::{Checkerboard, PlaneTarget};
 pub use scene::{LoadedScene, Scene, SceneError};
 pub use simulator::{SimFrame, Simulator};

@@ -13,12 +13,18 @@
 //! )
 //! ```
 //!
-//! Loading validates everything a frame needs (the lens, the sensor, that the target is in
-//! front of the camera and inside the field of view) and reports a problem with the file,
-//! line and column of the field at fault.
+//! Loading validates everything a frame needs (every number finite, the lens, the sensor
+//! and its format, a frame interval of at most an hour, that the target is in front of the
+//! camera and inside the field of view) and reports a problem with the file, line and
+//! column of the field at fault (located by [`crate::calib::ron_error`]). The camera of a
+//! loaded scene is the crate's one camera model, [`Camera`]: non-square pixels included.
 
-use super::camera::{Motion, SimCamera};
-use crate::model::{LensSpec, ModelError};
+use super::camera::Motion;
+use crate::calib::ron_error::{
+    field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES,
+};
+use crate::model::{Camera, LensSpec, ModelError, Pose};
+use crate::view::scene::Checkerboard;
 use glam::{DMat3, DVec2, DVec3};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -154,14 +160,19 @@ pub enum LensSource {
     Model {
         /// The lens.
         lens: LensSpec,
-        /// Image height at r = 1, pixels.
+        /// Image height at r = 1, horizontal pixels.
         rmax_px: f64,
         /// Optical centre (pixels); default the sensor centre.
         #[serde(default)]
         center: Option<(f64, f64)>,
+        /// Pixel width over pixel height (a vertical offset spans this many times as many
+        /// rows); 1 when omitted.
+        #[serde(default = "one")]
+        pixel_aspect: f64,
     },
     /// A calibration file (RON, relative to the scene file): its WAF polynomial, optical
-    /// centre and rmax, scaled to the scene's sensor when only the resolution differs.
+    /// centre, rmax and pixel aspect, fitted to the scene's sensor by
+    /// [`crate::calib::Calibration::for_frame`] (scaled when only the resolution differs).
     Calibration(PathBuf),
 }
 
@@ -182,6 +193,10 @@ pub struct Sensor {
     pub format: String,
 }
 
+fn one() -> f64 {
+    1.0
+}
+
 fn default_format() -> String {
     "GREY".to_string()
 }
@@ -192,6 +207,16 @@ pub const SENSOR_FORMATS: [&str; 7] = ["GREY", "YUYV", "UYVY", "NV12", "RGB3", "
 fn default_fps() -> f64 {
     30.0
 }
+
+/// Longest frame interval a scene may ask for, seconds: `fps ≥ 1/3600`. Slower scenes are
+/// mistakes (an fps of 1e-9 is a frame every 32 years) and would stall a real-time replay.
+pub const MAX_FRAME_INTERVAL_S: f64 = 3600.0;
+
+/// Highest frame rate a scene may ask for, frames per second.
+pub const MAX_FPS: f64 = 10_000.0;
+
+/// Largest side of a target image, pixels (checked before it is decoded).
+pub const MAX_TEXTURE_SIDE: u32 = 16384;
 
 /// An optional effect. Each runs only when the scene lists it.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -298,108 +323,32 @@ pub enum SceneError {
     },
 }
 
-/// Line and column (1-based) of the first occurrence of `field:` (or `field(`) in `text`;
-/// the start of the file when it does not occur (a defaulted field).
-fn locate(text: &str, field: &str) -> (usize, usize) {
-    let offset = [
-        format!("{field}:"),
-        format!("{field} :"),
-        format!("{field}("),
-    ]
-    .iter()
-    .filter_map(|pat| {
-        text.match_indices(pat.as_str())
-            .find(|(i, _)| {
-                // A whole word: not the tail of a longer identifier.
-                *i == 0
-                    || !text[..*i]
-                        .chars()
-                        .next_back()
-                        .is_some_and(|c| c.is_alphanumeric() || c == '_')
-            })
-            .map(|(i, _)| i)
-    })
-    .min();
-    match offset {
-        Some(i) => {
-            let before = &text[..i];
-            let line = before.matches('\n').count() + 1;
-            let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-            (line, col)
-        }
-        None => (1, 1),
-    }
-}
-
-/// The camera pose of a frame as an affine map of the first frame's camera coordinates:
-/// `p_i = A p_0 + b`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Pose {
-    /// Linear part.
-    pub a: DMat3,
-    /// Translation part.
-    pub b: DVec3,
-}
-
-impl Pose {
-    /// The first frame.
-    pub const IDENTITY: Pose = Pose {
-        a: DMat3::IDENTITY,
-        b: DVec3::ZERO,
-    };
-
-    /// This pose followed by a motion (eq. 29: `p ↦ R⁻¹ p − T`).
-    pub fn then(&self, m: &Motion) -> Pose {
-        let r_inv = m.rotation().transpose();
-        Pose {
-            a: r_inv * self.a,
-            b: r_inv * self.b - DVec3::from_array(m.translation),
-        }
-    }
-
-    /// First-frame coordinates → this frame's.
-    pub fn apply(&self, p0: DVec3) -> DVec3 {
-        self.a * p0 + self.b
-    }
-
-    /// A ray of this frame (from the camera centre along `dir`) in first-frame
-    /// coordinates: (origin, direction).
-    pub fn ray_to_first(&self, dir: DVec3) -> (DVec3, DVec3) {
-        let inv = self.a.inverse();
-        (inv * -self.b, inv * dir)
-    }
-}
-
-/// A motion scaled to a fraction of itself (angles and translation times `f`), for the
-/// instants inside one exposure.
-pub fn fraction_of(m: &Motion, f: f64) -> Motion {
-    Motion {
-        rotation_deg: m.rotation_deg.map(|x| x * f),
-        translation: m.translation.map(|x| x * f),
-    }
-}
-
 impl Scene {
     /// Load and validate a scene file.
     pub fn load(path: &Path) -> Result<LoadedScene, SceneError> {
-        let text = std::fs::read_to_string(path).map_err(|source| SceneError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text =
+            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| SceneError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         Self::parse(&text, path)
     }
 
     /// Parse and validate scene text; `path` names it in errors and anchors relative
     /// image paths.
     pub fn parse(text: &str, path: &Path) -> Result<LoadedScene, SceneError> {
-        let scene: Scene = ron::from_str(text).map_err(|e| SceneError::Parse {
-            path: path.to_path_buf(),
-            line: e.position.line,
-            col: e.position.col,
-            message: e.code.to_string(),
+        let scene: Scene = ron::from_str(text).map_err(|e| {
+            let (line, col, message) = parse_error_position(&e);
+            SceneError::Parse {
+                path: path.to_path_buf(),
+                line,
+                col,
+                message,
+            }
         })?;
         let invalid = |field: &'static str, message: String| {
-            let (line, col) = locate(text, field);
+            // A defaulted field is not written: the start of the file.
+            let (line, col) = field_position(text, field).unwrap_or((1, 1));
             SceneError::Invalid {
                 path: path.to_path_buf(),
                 line,
@@ -414,10 +363,7 @@ impl Scene {
     /// The motion from frame `i` to frame `i + 1`.
     pub fn step(&self, i: u64) -> Motion {
         match &self.motion {
-            MotionSpec::Static => Motion {
-                rotation_deg: [0.0; 3],
-                translation: [0.0; 3],
-            },
+            MotionSpec::Static => Motion::NONE,
             MotionSpec::Paper(p) => {
                 let l = self.geometry.distance_hint();
                 match p {
@@ -430,17 +376,16 @@ impl Scene {
             MotionSpec::Sequence(ms) => ms
                 .get((i % ms.len().max(1) as u64) as usize)
                 .copied()
-                .unwrap_or(Motion {
-                    rotation_deg: [0.0; 3],
-                    translation: [0.0; 3],
-                }),
+                .unwrap_or(Motion::NONE),
         }
     }
 
-    /// Camera pose of frame `i`.
-    pub fn pose(&self, i: u64) -> Pose {
-        // Bounded: the motion is applied frame by frame (no closed form for sequences).
-        (0..i).fold(Pose::IDENTITY, |pose, k| pose.then(&self.step(k)))
+    /// The distinct per-frame motions (one for all but a sequence), in order.
+    fn motions(&self) -> Vec<Motion> {
+        match &self.motion {
+            MotionSpec::Sequence(ms) => ms.clone(),
+            _ => vec![self.step(0)],
+        }
     }
 
     fn validate(
@@ -448,6 +393,7 @@ impl Scene {
         path: &Path,
         invalid: &dyn Fn(&'static str, String) -> SceneError,
     ) -> Result<LoadedScene, SceneError> {
+        self.check_finite(invalid)?;
         let s = &self.sensor;
         if s.width == 0 || s.height == 0 || s.width > 8192 || s.height > 8192 {
             return Err(invalid(
@@ -471,13 +417,32 @@ impl Scene {
         if s.format == "NV12" && (s.width % 2 != 0 || s.height % 2 != 0) {
             return Err(invalid(
                 "format",
-                "NV12 needs an even width and height".into(),
+                format!(
+                    "NV12 needs an even width and height (one chroma pair per 2 × 2 pixels); the \
+                     sensor is {}×{}",
+                    s.width, s.height
+                ),
             ));
         }
-        if !(s.fps.is_finite() && s.fps > 0.0 && s.fps <= 10_000.0) {
+        if (s.format == "YUYV" || s.format == "UYVY") && s.width % 2 != 0 {
+            return Err(invalid(
+                "format",
+                format!(
+                    "{} needs an even width (two pixels share one chroma pair); the sensor is \
+                     {} pixels wide",
+                    s.format, s.width
+                ),
+            ));
+        }
+        let min_fps = 1.0 / MAX_FRAME_INTERVAL_S;
+        if !(s.fps >= min_fps && s.fps <= MAX_FPS) {
             return Err(invalid(
                 "fps",
-                format!("frame rate {} must be in (0, 10000]", s.fps),
+                format!(
+                    "frame rate {} fps must be between 1/{MAX_FRAME_INTERVAL_S} (a frame an hour) \
+                     and {MAX_FPS}",
+                    crate::model::fmt_number(s.fps)
+                ),
             ));
         }
         if !(1..=16).contains(&self.supersample) {
@@ -492,64 +457,7 @@ impl Scene {
                 format!("{} must be in [0, 1]", self.background),
             ));
         }
-        let camera = match &self.lens {
-            LensSource::Model {
-                lens,
-                rmax_px,
-                center,
-            } => {
-                let model = lens
-                    .build()
-                    .map_err(|e: ModelError| invalid("lens", format!("{e}")))?;
-                if !(rmax_px.is_finite() && *rmax_px > 0.0) {
-                    return Err(invalid(
-                        "rmax_px",
-                        format!("{rmax_px} must be a positive number of pixels"),
-                    ));
-                }
-                let center = center.unwrap_or((s.width as f64 / 2.0, s.height as f64 / 2.0));
-                SimCamera {
-                    lens: model,
-                    rmax_px: *rmax_px,
-                    center: DVec2::new(center.0, center.1),
-                }
-            }
-            LensSource::Calibration(file) => {
-                let full = path.parent().unwrap_or(Path::new(".")).join(file);
-                let calib = crate::calib::Calibration::load(&full)
-                    .map_err(|e| invalid("Calibration", e.to_string()))?;
-                let calib = if calib.size() == (s.width, s.height) {
-                    calib
-                } else {
-                    calib.scaled_to(s.width, s.height).map_err(|e| {
-                        invalid(
-                            "Calibration",
-                            format!(
-                                "{} does not fit the {}×{} sensor: {e}",
-                                full.display(),
-                                s.width,
-                                s.height
-                            ),
-                        )
-                    })?
-                };
-                if (calib.file.pixel_aspect - 1.0).abs() > 1e-12 {
-                    return Err(invalid(
-                        "Calibration",
-                        format!(
-                            "{}: non-square pixels (aspect {}) are not simulated yet",
-                            full.display(),
-                            calib.file.pixel_aspect
-                        ),
-                    ));
-                }
-                SimCamera {
-                    lens: crate::model::Lens::Waf(calib.lens.clone()),
-                    rmax_px: calib.file.rmax_px,
-                    center: DVec2::new(calib.file.cx, calib.file.cy),
-                }
-            }
-        };
+        let camera = self.camera(path, invalid)?;
         match &self.target {
             Target::Checkerboard { rows, cols, square } => {
                 if *rows < 2 || *cols < 2 || *rows > 1000 || *cols > 1000 {
@@ -558,7 +466,7 @@ impl Scene {
                         format!("a checkerboard needs 2..=1000 rows and cols, got {rows}×{cols}"),
                     ));
                 }
-                if !(square.is_finite() && *square > 0.0) {
+                if *square <= 0.0 {
                     return Err(invalid(
                         "square",
                         format!("{square} must be a positive size"),
@@ -570,9 +478,7 @@ impl Scene {
                 spokes,
                 radius,
             } => {
-                if !(spacing.is_finite() && *spacing > 0.0 && radius.is_finite() && *radius > 0.0)
-                    || *spokes > 3600
-                {
+                if *spacing <= 0.0 || *radius <= 0.0 || *spokes > 3600 {
                     return Err(invalid(
                         "spacing",
                         "ring spacing and radius must be positive, spokes ≤ 3600".into(),
@@ -580,14 +486,14 @@ impl Scene {
                 }
             }
             Target::Image { width, .. } => {
-                if !(width.is_finite() && *width > 0.0) {
+                if *width <= 0.0 {
                     return Err(invalid("width", format!("{width} must be a positive size")));
                 }
             }
         }
         match &self.geometry {
             Geometry::Plane { distance } | Geometry::TiltedPlane { distance, .. } => {
-                if !(distance.is_finite() && *distance > 0.0) {
+                if *distance <= 0.0 {
                     return Err(invalid(
                         "distance",
                         format!(
@@ -596,8 +502,8 @@ impl Scene {
                     ));
                 }
             }
-            Geometry::Cylinder { radius, centre } => {
-                if !(radius.is_finite() && *radius > 0.0 && centre.is_finite()) {
+            Geometry::Cylinder { radius, .. } => {
+                if *radius <= 0.0 {
                     return Err(invalid(
                         "radius",
                         format!("cylinder radius {radius} must be positive"),
@@ -606,10 +512,10 @@ impl Scene {
             }
         }
         if let Geometry::TiltedPlane { tilt_deg, .. } = &self.geometry {
-            if tilt_deg.iter().any(|t| !t.is_finite() || t.abs() >= 89.0) {
+            if tilt_deg.iter().any(|t| t.abs() >= 89.0) {
                 return Err(invalid(
                     "tilt_deg",
-                    format!("{tilt_deg:?}: tilts must be finite and below 89°"),
+                    format!("{tilt_deg:?}: tilts must be below 89°"),
                 ));
             }
         }
@@ -618,15 +524,11 @@ impl Scene {
                 Effect::MotionBlur { exposure, samples } => {
                     !(0.0..=1.0).contains(exposure) || !(1..=64).contains(samples)
                 }
-                Effect::Defocus { sigma_px } => {
-                    !(sigma_px.is_finite() && *sigma_px > 0.0 && *sigma_px <= 50.0)
-                }
-                Effect::Vignetting { power } => {
-                    !(power.is_finite() && *power >= 0.0 && *power <= 16.0)
-                }
-                Effect::Exposure { gain } => !(gain.is_finite() && *gain >= 0.0),
-                Effect::ShotNoise { full_well } => !(full_well.is_finite() && *full_well >= 1.0),
-                Effect::ReadNoise { sigma } => !(sigma.is_finite() && *sigma >= 0.0),
+                Effect::Defocus { sigma_px } => !(*sigma_px > 0.0 && *sigma_px <= 50.0),
+                Effect::Vignetting { power } => !(*power >= 0.0 && *power <= 16.0),
+                Effect::Exposure { gain } => *gain < 0.0,
+                Effect::ShotNoise { full_well } => *full_well < 1.0,
+                Effect::ReadNoise { sigma } => *sigma < 0.0,
                 Effect::Mjpeg { quality } => !(1..=100).contains(quality),
                 Effect::DropFrames { every } => *every == 0,
             };
@@ -645,28 +547,23 @@ impl Scene {
                 ));
             }
         }
+        let steps = self
+            .motions()
+            .iter()
+            .map(|m| m.pose())
+            .collect::<Result<Vec<Pose>, _>>()
+            .map_err(|e| invalid("motion", e.to_string()))?;
         let texture = match &self.target {
             Target::Image { path: image, .. } => {
                 let full = path.parent().unwrap_or(Path::new(".")).join(image);
-                let img = image::open(&full)
-                    .map_err(|e| {
-                        invalid(
-                            "path",
-                            format!("cannot load target image {}: {e}", full.display()),
-                        )
-                    })?
-                    .to_luma8();
-                Some(Texture {
-                    width: img.width() as usize,
-                    height: img.height() as usize,
-                    pixels: img.into_raw(),
-                })
+                Some(load_texture(&full).map_err(|m| invalid("path", m))?)
             }
             _ => None,
         };
         let loaded = LoadedScene {
             scene: self,
             camera,
+            steps,
             texture,
         };
         if !loaded.sees_target() {
@@ -678,6 +575,153 @@ impl Scene {
         }
         Ok(loaded)
     }
+
+    /// Every float of the scene must be a finite number: the first that is not is reported
+    /// at its field (the range checks that follow then compare real numbers).
+    fn check_finite(
+        &self,
+        invalid: &dyn Fn(&'static str, String) -> SceneError,
+    ) -> Result<(), SceneError> {
+        let mut floats: Vec<(&'static str, f64)> =
+            vec![("fps", self.sensor.fps), ("background", self.background)];
+        match &self.target {
+            Target::Checkerboard { square, .. } => floats.push(("square", *square)),
+            Target::Rings {
+                spacing, radius, ..
+            } => floats.extend([("spacing", *spacing), ("radius", *radius)]),
+            Target::Image { width, .. } => floats.push(("width", *width)),
+        }
+        match &self.geometry {
+            Geometry::Plane { distance } => floats.push(("distance", *distance)),
+            Geometry::TiltedPlane { distance, tilt_deg } => {
+                floats.push(("distance", *distance));
+                floats.extend(tilt_deg.iter().map(|t| ("tilt_deg", *t)));
+            }
+            Geometry::Cylinder { radius, centre } => {
+                floats.extend([("radius", *radius), ("centre", *centre)])
+            }
+        }
+        let motions: &[Motion] = match &self.motion {
+            MotionSpec::Constant(m) => std::slice::from_ref(m),
+            MotionSpec::Sequence(ms) => ms,
+            MotionSpec::Static | MotionSpec::Paper(_) => &[],
+        };
+        for m in motions {
+            floats.extend(m.rotation_deg.iter().map(|v| ("rotation_deg", *v)));
+            floats.extend(m.translation.iter().map(|v| ("translation", *v)));
+        }
+        if let LensSource::Model {
+            rmax_px,
+            center,
+            pixel_aspect,
+            ..
+        } = &self.lens
+        {
+            floats.extend([("rmax_px", *rmax_px), ("pixel_aspect", *pixel_aspect)]);
+            if let Some((x, y)) = center {
+                floats.extend([("center", *x), ("center", *y)]);
+            }
+        }
+        for e in &self.effects {
+            match e {
+                Effect::MotionBlur { exposure, .. } => floats.push(("exposure", *exposure)),
+                Effect::Defocus { sigma_px } => floats.push(("sigma_px", *sigma_px)),
+                Effect::Vignetting { power } => floats.push(("power", *power)),
+                Effect::Exposure { gain } => floats.push(("gain", *gain)),
+                Effect::ShotNoise { full_well } => floats.push(("full_well", *full_well)),
+                Effect::ReadNoise { sigma } => floats.push(("sigma", *sigma)),
+                Effect::Mjpeg { .. } | Effect::DropFrames { .. } => {}
+            }
+        }
+        // The lens's own numbers are checked by the model when it is built.
+        match floats.into_iter().find(|(_, v)| !v.is_finite()) {
+            Some((field, v)) => Err(invalid(
+                field,
+                format!("{v} is not a finite number; every number of a scene must be"),
+            )),
+            None => Ok(()),
+        }
+    }
+
+    /// The scene's camera: a lens model on the sensor, or a calibration fitted to it.
+    fn camera(
+        &self,
+        path: &Path,
+        invalid: &dyn Fn(&'static str, String) -> SceneError,
+    ) -> Result<Camera, SceneError> {
+        let s = &self.sensor;
+        let size = (s.width as usize, s.height as usize);
+        match &self.lens {
+            LensSource::Model {
+                lens,
+                rmax_px,
+                center,
+                pixel_aspect,
+            } => {
+                let model = lens
+                    .build()
+                    .map_err(|e: ModelError| invalid("lens", format!("{e}")))?;
+                if *rmax_px <= 0.0 {
+                    return Err(invalid(
+                        "rmax_px",
+                        format!("{rmax_px} must be a positive number of pixels"),
+                    ));
+                }
+                if !(0.1..=10.0).contains(pixel_aspect) {
+                    return Err(invalid(
+                        "pixel_aspect",
+                        format!("{pixel_aspect} must be a pixel width / height ratio in [0.1, 10]"),
+                    ));
+                }
+                let center = center.unwrap_or((s.width as f64 / 2.0, s.height as f64 / 2.0));
+                Camera::new(
+                    model,
+                    size,
+                    DVec2::new(center.0, center.1),
+                    *rmax_px,
+                    *pixel_aspect,
+                )
+                .map_err(|e| invalid("lens", e.to_string()))
+            }
+            LensSource::Calibration(file) => {
+                let full = path.parent().unwrap_or(Path::new(".")).join(file);
+                let calib = crate::calib::Calibration::load(&full)
+                    .map_err(|e| invalid("Calibration", e.to_string()))?;
+                let calib = calib.for_frame(s.width, s.height).map_err(|e| {
+                    invalid(
+                        "Calibration",
+                        format!("{} does not fit the sensor: {e}", full.display()),
+                    )
+                })?;
+                Ok(calib.camera())
+            }
+        }
+    }
+}
+
+/// A target image as a grey texture, its size checked before it is decoded.
+fn load_texture(full: &Path) -> Result<Texture, String> {
+    let cannot =
+        |e: &dyn std::fmt::Display| format!("cannot load target image {}: {e}", full.display());
+    let reader = || {
+        image::ImageReader::open(full)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| cannot(&e))
+    };
+    let (w, h) = reader()?.into_dimensions().map_err(|e| cannot(&e))?;
+    if w > MAX_TEXTURE_SIDE || h > MAX_TEXTURE_SIDE {
+        return Err(format!(
+            "target image {} is {w}×{h}; images up to {MAX_TEXTURE_SIDE}×{MAX_TEXTURE_SIDE} \
+             pixels are accepted",
+            full.display()
+        ));
+    }
+    let img = reader()?.decode().map_err(|e| cannot(&e))?.to_luma8();
+    Ok(Texture {
+        width: img.width() as usize,
+        height: img.height() as usize,
+        pixels: img.into_raw(),
+    })
 }
 
 impl Geometry {
@@ -779,15 +823,47 @@ pub struct Texture {
 /// A validated scene with its camera built.
 #[derive(Debug, Clone)]
 pub struct LoadedScene {
-    /// The scene as written.
-    pub scene: Scene,
-    /// The simulated camera.
-    pub camera: SimCamera,
-    /// The target image, for image targets.
-    pub texture: Option<Texture>,
+    scene: Scene,
+    camera: Camera,
+    /// The validated per-frame motions as poses (`next_from_previous`).
+    steps: Vec<Pose>,
+    texture: Option<Texture>,
 }
 
 impl LoadedScene {
+    /// The scene as written.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The simulated camera.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The target image, for image targets.
+    pub fn texture(&self) -> Option<&Texture> {
+        self.texture.as_ref()
+    }
+
+    /// The camera motion from frame `i` to frame `i + 1`, as the map of a point's camera
+    /// coordinates (`frame_{i+1}_from_frame_i`).
+    pub fn step(&self, i: u64) -> Pose {
+        let n = self.steps.len().max(1) as u64;
+        self.steps
+            .get((i % n) as usize)
+            .copied()
+            .unwrap_or(Pose::IDENTITY)
+    }
+
+    /// The camera pose of frame `i`: first-frame camera coordinates → frame `i`'s
+    /// (`frame_i_from_frame_0`).
+    pub fn pose(&self, i: u64) -> Pose {
+        // Frame by frame (no closed form for sequences): the poses a real camera would
+        // accumulate.
+        (0..i).fold(Pose::IDENTITY, |pose, k| self.step(k).compose(&pose))
+    }
+
     /// Intensity of the target at surface coordinates, `None` off the target.
     pub fn target_value(&self, uv: DVec2) -> Option<f64> {
         match &self.scene.target {
@@ -797,8 +873,7 @@ impl LoadedScene {
                 if x < 0.0 || y < 0.0 || x >= w || y >= h {
                     return None;
                 }
-                let i = (x / square) as u64 + (y / square) as u64;
-                Some(if i % 2 == 0 { 0.9 } else { 0.1 })
+                Some(Checkerboard { square: *square }.value(x, y))
             }
             Target::Rings {
                 spacing,
@@ -816,7 +891,11 @@ impl LoadedScene {
                     (k - k.round()).abs() * std::f64::consts::TAU / *spokes as f64 * rho
                         < spacing * 0.15
                 };
-                Some(if spoke || ring { 0.9 } else { 0.1 })
+                Some(if spoke || ring {
+                    Checkerboard::LIGHT
+                } else {
+                    Checkerboard::DARK
+                })
             }
             Target::Image { width, .. } => {
                 let t = self.texture.as_ref()?;
@@ -856,7 +935,8 @@ impl LoadedScene {
             (0..=32).any(|i| {
                 let px = DVec2::new(w * i as f64 / 32.0, h * j as f64 / 32.0);
                 self.camera
-                    .ray(px)
+                    .unproject(px)
+                    .ok()
                     .and_then(|d| self.scene.geometry.intersect(DVec3::ZERO, d))
                     .and_then(|uv| self.target_value(uv))
                     .is_some()

@@ -1,14 +1,18 @@
 //! Rendering a scene's frames: exact geometry, then only the effects the scene lists.
 //!
 //! Every sensor pixel is traced through the lens inverse to a ray (at `k × k` stratified
-//! points of the pixel), the ray is moved into the first frame's coordinates by the camera
-//! pose of eq. 29 and intersected with the target surface, and the target is averaged over
-//! those points: the pixel's footprint, so a fine checkerboard in the compressed periphery
-//! is integrated, not aliased. The effects are a list of stages built from the scene's
+//! points of the pixel, by the crate's one renderer,
+//! [`crate::view::scene::render_footprints`]), the ray is moved into the first frame's
+//! coordinates by the camera pose of eq. 29 and intersected with the target surface, and
+//! the target is averaged over those points: the pixel's footprint, so a fine checkerboard
+//! in the compressed periphery is integrated, not aliased. The camera is the scene's
+//! [`crate::model::Camera`], non-square pixels included. The effects are a list of stages built from the scene's
 //! `effects` and nothing else, in physical order: an effect the scene does not list is not
 //! in the list, so it cannot run.
 
-use super::scene::{fraction_of, Effect, LoadedScene, Pose};
+use super::scene::{Effect, LoadedScene};
+use crate::model::Pose;
+use crate::view::scene::{render_footprints, Footprint};
 use glam::{DVec2, DVec3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -78,7 +82,7 @@ impl Simulator {
         let mut jpeg_quality = None;
         let mut drop_every = None;
         // Physical order, whatever order the file lists them in.
-        let mut listed: Vec<&Effect> = scene.scene.effects.iter().collect();
+        let mut listed: Vec<&Effect> = scene.scene().effects.iter().collect();
         let rank = |e: &Effect| match e {
             Effect::MotionBlur { .. } => 0,
             Effect::Defocus { .. } => 1,
@@ -146,17 +150,17 @@ impl Simulator {
 
     /// Render frame `index`.
     pub fn render(&self, index: u64) -> SimFrame {
-        let s = &self.scene.scene;
+        let s = self.scene.scene();
         let (w, h) = (s.sensor.width as usize, s.sensor.height as usize);
-        let pose = s.pose(index);
+        let pose = self.scene.pose(index);
         let mut img = match self.motion_blur {
             None => self.geometry(&pose),
             Some((exposure, samples)) => {
-                let step = s.step(index);
+                let step = self.scene.step(index);
                 let mut acc = vec![0.0f32; w * h];
                 for j in 0..samples {
                     let f = exposure * (j as f64 + 0.5) / samples as f64;
-                    let instant = self.geometry(&pose.then(&fraction_of(&step, f)));
+                    let instant = self.geometry(&step.fraction(f).compose(&pose));
                     acc.iter_mut().zip(&instant).for_each(|(a, v)| *a += v);
                 }
                 acc.iter_mut().for_each(|a| *a /= samples as f32);
@@ -208,7 +212,7 @@ impl Simulator {
 
     /// Where the checkerboard's inner corners are seen in frame `index` (sub-pixel).
     pub fn corners(&self, index: u64) -> Vec<Option<DVec2>> {
-        let pose = self.scene.scene.pose(index);
+        let pose = self.scene.pose(index);
         self.scene
             .checkerboard_corners()
             .into_iter()
@@ -219,75 +223,52 @@ impl Simulator {
     /// The true optical flow (pixels) from frame `index` to `index + 1` of the target point at
     /// surface coordinates `uv`; `None` when it is not seen in both.
     pub fn true_flow(&self, index: u64, uv: DVec2) -> Option<DVec2> {
-        let s = &self.scene.scene;
-        let before = self.see(&s.pose(index), uv)?;
-        let after = self.see(&s.pose(index + 1), uv)?;
+        let before = self.see(&self.scene.pose(index), uv)?;
+        let after = self.see(&self.scene.pose(index + 1), uv)?;
         Some(after - before)
     }
 
     fn see(&self, pose: &Pose, uv: DVec2) -> Option<DVec2> {
-        let p = pose.apply(self.scene.scene.geometry.point(uv));
-        self.scene.camera.project(p).map(|ip| ip.pixel)
+        let p = pose.transform_point(self.scene.scene().geometry.point(uv));
+        self.scene.camera().project(p).ok()
     }
 
-    /// Geometry only: the target's radiance (0–1) integrated over each pixel's footprint.
-    fn geometry(&self, pose: &Pose) -> Vec<f32> {
-        let s = &self.scene.scene;
+    /// Geometry only: the target's radiance (0–1) integrated over each pixel's footprint;
+    /// samples outside the image circle get no light, rays that miss the target see the
+    /// background.
+    fn geometry(&self, frame_from_first: &Pose) -> Vec<f32> {
+        let loaded = &self.scene;
+        let s = loaded.scene();
         let (w, h) = (s.sensor.width as usize, s.sensor.height as usize);
-        let k = s.supersample.max(1);
+        let first_from_frame = frame_from_first.inverse();
+        let origin = first_from_frame.transform_point(DVec3::ZERO);
+        let sample = |u: f64, v: f64| {
+            let dir = loaded.camera().unproject(DVec2::new(u, v)).ok()?;
+            let d = first_from_frame.transform_direction(dir);
+            Some([s
+                .geometry
+                .intersect(origin, d)
+                .and_then(|uv| loaded.target_value(uv))
+                .unwrap_or(s.background)])
+        };
+        let store = |fp: &Footprint<1>, px: &mut [f32]| {
+            px[0] = (fp.sum[0] / fp.samples as f64) as f32;
+        };
         let mut out = vec![0.0f32; w * h];
-        let threads = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .min(h.max(1));
-        let rows_per = h.div_ceil(threads.max(1)).max(1);
-        std::thread::scope(|scope| {
-            for (chunk_idx, chunk) in out.chunks_mut(rows_per * w).enumerate() {
-                scope.spawn(move || {
-                    for (i, px) in chunk.iter_mut().enumerate() {
-                        let (x, y) = (i % w, chunk_idx * rows_per + i / w);
-                        *px = self.pixel(pose, x, y, k) as f32;
-                    }
-                });
-            }
-        });
+        render_footprints(&mut out, w, 1, s.supersample, &sample, &store);
         out
-    }
-
-    fn pixel(&self, pose: &Pose, x: usize, y: usize, k: usize) -> f64 {
-        let s = &self.scene;
-        let mut sum = 0.0;
-        for j in 0..k {
-            for i in 0..k {
-                let p = DVec2::new(
-                    x as f64 + (i as f64 + 0.5) / k as f64,
-                    y as f64 + (j as f64 + 0.5) / k as f64,
-                );
-                // Outside the image circle the sensor gets no light.
-                let Some(dir) = s.camera.ray(p) else { continue };
-                let (o, d) = pose.ray_to_first(dir);
-                sum += s
-                    .scene
-                    .geometry
-                    .intersect(o, d)
-                    .and_then(|uv| s.target_value(uv))
-                    .unwrap_or(s.scene.background);
-            }
-        }
-        sum / (k * k) as f64
     }
 }
 
 fn vignetting_map(scene: &LoadedScene, power: f64) -> Vec<f32> {
-    let (w, h) = (
-        scene.scene.sensor.width as usize,
-        scene.scene.sensor.height as usize,
-    );
+    let sensor = &scene.scene().sensor;
+    let (w, h) = (sensor.width as usize, sensor.height as usize);
     (0..w * h)
         .map(|i| {
             let p = DVec2::new((i % w) as f64 + 0.5, (i / w) as f64 + 0.5);
             scene
-                .camera
-                .ray(p)
+                .camera()
+                .unproject(p)
                 .map_or(0.0, |d: DVec3| d.z.max(0.0).powf(power) as f32)
         })
         .collect()

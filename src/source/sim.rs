@@ -70,7 +70,7 @@ impl SimSource {
 
     /// A source over an already built simulator.
     pub fn from_simulator(sim: Simulator, name: &str, options: SimOptions) -> SimSource {
-        let s = &sim.scene().scene.sensor;
+        let s = &sim.scene().scene().sensor;
         let fourcc = if sim.effects().contains(&"Mjpeg") {
             FourCc::MJPEG
         } else {
@@ -131,10 +131,15 @@ impl FrameSource for SimSource {
             });
         }
         let (t0, mono0) = self.start.unwrap_or((Instant::now(), monotonic_now_ns()));
-        let fps = self.sim.scene().scene.sensor.fps;
+        let fps = self.sim.scene().scene().sensor.fps;
         if self.options.pacing == SimPacing::RealTime {
-            let due = t0 + Duration::from_secs_f64(self.next as f64 / fps);
+            // fps ≥ 1/3600 (validated), so this only fails after ~10¹⁵ frames; a due time
+            // past what Instant holds is "not yet", never a panic.
+            let due = Duration::try_from_secs_f64(self.next as f64 / fps)
+                .ok()
+                .and_then(|d| t0.checked_add(d));
             let now = Instant::now();
+            let due = due.unwrap_or(now + timeout + Duration::from_secs(1));
             if due > now + timeout {
                 std::thread::sleep(timeout);
                 self.stats.timeouts += 1;

@@ -1,7 +1,8 @@
-//! Where a ray lands in an image: a radial lens behind an optical centre, or a planar
-//! target.
+//! Where a ray lands in an image: the model's [`Camera`] (a radial lens behind an optical
+//! centre), or a planar target.
 
-use crate::model::{Lens, RadialLens};
+pub use crate::model::Camera;
+use glam::DVec2;
 use std::f64::consts::FRAC_PI_2;
 
 /// Maps a ray (incident angle θ, azimuth φ) to a position in an image and back, in the
@@ -15,61 +16,18 @@ pub trait Projector: std::fmt::Debug + Send + Sync {
     fn unproject(&self, u: f64, v: f64) -> Option<(f64, f64)>;
 }
 
-/// A radially symmetric lens in front of a sensor: `r_px = rmax_px · r(θ)` from the
-/// optical centre `(cx, cy)`, with vertical offsets scaled by the pixel aspect ratio.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Camera {
-    /// The lens.
-    pub lens: Lens,
-    /// Sensor width, pixels.
-    pub width: usize,
-    /// Sensor height, pixels.
-    pub height: usize,
-    /// Optical centre x, pixels (image frame).
-    pub cx: f64,
-    /// Optical centre y, pixels (image frame).
-    pub cy: f64,
-    /// Image height of θmax (normalised r = 1), in horizontal pixels.
-    pub rmax_px: f64,
-    /// Pixel width over pixel height (1 for square pixels): a vertical offset of `d`
-    /// horizontal-pixel units covers `d · pixel_aspect` rows.
-    pub pixel_aspect: f64,
-}
-
-impl Camera {
-    /// A square image of side `2 · ceil(rmax_px)` centred on the lens, square pixels: the
-    /// "whole view" image of a lens (paper Figs. 3, 5).
-    pub fn centred(lens: Lens, rmax_px: f64) -> Camera {
-        let side = (2.0 * rmax_px.max(0.5).ceil()).min(crate::remap::MAX_SIDE as f64) as usize;
-        Camera {
-            lens,
-            width: side,
-            height: side,
-            cx: side as f64 / 2.0,
-            cy: side as f64 / 2.0,
-            rmax_px,
-            pixel_aspect: 1.0,
-        }
-    }
-}
-
+/// The model's camera is the views' input: a lens behind an optical centre.
 impl Projector for Camera {
     fn size(&self) -> (usize, usize) {
-        (self.width, self.height)
+        Camera::size(self)
     }
 
     fn project(&self, theta: f64, phi: f64) -> Option<[f64; 2]> {
-        let r = self.lens.r(theta).ok()? * self.rmax_px;
-        let (s, c) = phi.sin_cos();
-        Some([self.cx + r * c, self.cy + r * s * self.pixel_aspect])
+        self.project_angles(theta, phi).ok().map(|p| p.to_array())
     }
 
     fn unproject(&self, u: f64, v: f64) -> Option<(f64, f64)> {
-        let dx = u - self.cx;
-        let dy = (v - self.cy) / self.pixel_aspect;
-        let r = dx.hypot(dy) / self.rmax_px;
-        let theta = self.lens.theta(r).ok()?;
-        Some((theta, dy.atan2(dx)))
+        self.unproject_angles(DVec2::new(u, v)).ok()
     }
 }
 

@@ -91,6 +91,55 @@ pub enum ViewError {
         /// What it must satisfy.
         constraint: &'static str,
     },
+    /// A view larger than [`MAX_VIEW_PIXELS`].
+    #[error(
+        "view '{view}' would be {width}×{height} = {} pixels, more than the {MAX_VIEW_PIXELS} \
+         a view may have (about 24 bytes of LUT and plan each); give it explicit smaller \
+         sizes or a smaller rmax_px",
+        *width as u64 * *height as u64
+    )]
+    TooLarge {
+        /// The view's name.
+        view: String,
+        /// Width it would have.
+        width: usize,
+        /// Height it would have.
+        height: usize,
+    },
+    /// A view set larger than [`MAX_VIEW_SET_PIXELS`] or [`MAX_VIEWS`].
+    #[error(
+        "the view set has {views} views of {pixels} pixels in all; at most {MAX_VIEWS} views \
+         of {MAX_VIEW_SET_PIXELS} pixels in all are accepted (each pixel costs about 24 bytes \
+         of LUT and plan): drop or shrink views"
+    )]
+    SetTooLarge {
+        /// Views in the set.
+        views: usize,
+        /// Their pixels in all.
+        pixels: u64,
+    },
+    /// Two views of a set with the same name (their outputs would overwrite each other).
+    #[error(
+        "views {first} and {second} are both named '{name}': names must be unique (give one \
+         a `name`)"
+    )]
+    DuplicateName {
+        /// The name.
+        name: String,
+        /// 1-based position of the first.
+        first: usize,
+        /// 1-based position of the second.
+        second: usize,
+    },
+    /// A name that cannot be an output file name.
+    #[error(
+        "view name {name:?} is not allowed: a name is 1 to 64 letters, digits, '_', '-' or \
+         '.', not starting with '.' (it becomes a file name)"
+    )]
+    BadName {
+        /// The name.
+        name: String,
+    },
     /// The configuration text is not a valid `ViewConfig`.
     #[error("line {line}, column {column}: {message}")]
     Parse {
@@ -103,13 +152,71 @@ pub enum ViewError {
     },
 }
 
-/// Parse a `ViewConfig` from RON text (unknown fields are errors with a position).
+/// Most output pixels one view may have: 2²⁴ (16.8 Mpx, e.g. 4096 × 4096), about 400 MB
+/// of LUT and kernel plan. Checked from the spec, before anything is allocated.
+pub const MAX_VIEW_PIXELS: u64 = 1 << 24;
+
+/// Most output pixels a view set may have in all: 2²⁶ (67 Mpx), about 1.6 GB of LUTs and
+/// plans.
+pub const MAX_VIEW_SET_PIXELS: u64 = 1 << 26;
+
+/// Most views in a set.
+pub const MAX_VIEWS: usize = 64;
+
+/// Parse a `ViewConfig` from RON text (unknown fields are errors with a position) and
+/// [validate](ViewConfig::validate) it.
 pub fn parse_config(text: &str) -> Result<ViewConfig, ViewError> {
-    ron::from_str(text).map_err(|e| ViewError::Parse {
+    let config: ViewConfig = ron::from_str(text).map_err(|e| ViewError::Parse {
         line: e.position.line,
         column: e.position.col,
         message: e.code.to_string(),
-    })
+    })?;
+    config.validate()?;
+    Ok(config)
+}
+
+impl ViewSpec {
+    /// The output size `(width, height)` this spec gives, computed without allocating;
+    /// an error for an invalid spec or one beyond [`MAX_VIEW_PIXELS`].
+    pub fn output_size(&self) -> Result<(usize, usize), ViewError> {
+        let (_, w, h, _) = layout(self)?;
+        Ok((w, h))
+    }
+}
+
+impl ViewConfig {
+    /// Check the set before anything is built: every view valid and within
+    /// [`MAX_VIEW_PIXELS`], names unique and usable as file names, at most [`MAX_VIEWS`]
+    /// views and [`MAX_VIEW_SET_PIXELS`] pixels in all.
+    pub fn validate(&self) -> Result<(), ViewError> {
+        let mut pixels: u64 = 0;
+        for (i, spec) in self.views.iter().enumerate() {
+            let name = spec.name();
+            let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+            if name.is_empty() || name.len() > 64 || name.starts_with('.') || !name.chars().all(ok)
+            {
+                return Err(ViewError::BadName {
+                    name: name.to_string(),
+                });
+            }
+            if let Some(j) = self.views[..i].iter().position(|v| v.name() == name) {
+                return Err(ViewError::DuplicateName {
+                    name: name.to_string(),
+                    first: j + 1,
+                    second: i + 1,
+                });
+            }
+            let (w, h) = spec.output_size()?;
+            pixels = pixels.saturating_add(w as u64 * h as u64);
+        }
+        if self.views.len() > MAX_VIEWS || pixels > MAX_VIEW_SET_PIXELS {
+            return Err(ViewError::SetTooLarge {
+                views: self.views.len(),
+                pixels,
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The per-view layout of `(r, φ)` over the output image.
@@ -164,104 +271,117 @@ fn size_field(view: &str, field: &'static str, value: f64) -> Result<usize, View
     }
 }
 
+/// A view's name, size and `(r, φ)` layout: everything but its input, so sizes are known
+/// before anything is allocated.
+fn layout(spec: &ViewSpec) -> Result<(String, usize, usize, Geometry), ViewError> {
+    let name = spec.name().to_string();
+    let model_err = |source| ViewError::Model {
+        view: name.clone(),
+        source,
+    };
+    let adwaf = spec.adwaf.model().map_err(model_err)?;
+    let big_r = spec.adwaf.rmax_px;
+    if !(big_r.is_finite() && big_r > 0.0 && big_r <= MAX_VIEW_SIDE / 2.0) {
+        return Err(ViewError::InvalidSize {
+            view: name,
+            field: "rmax_px",
+            value: big_r,
+            constraint: "the AdWAF radius must be > 0 and ≤ 32768 pixels",
+        });
+    }
+    let [r0, r1, _, r_max] = adwaf.boundary_heights();
+    let [theta0, ..] = adwaf.boundaries();
+    let default_sectors = TAU * big_r * adwaf.c()[1] * adwaf.k();
+    let opt = |v: Option<u32>, default: f64| v.map_or(default, f64::from);
+    let (width, height, geometry) = match &spec.kind {
+        ViewKind::Whole { lens } => {
+            let lens = match lens {
+                Some(l) => l.build().map_err(model_err)?,
+                None => Lens::AdWaf(adwaf.clone()),
+            };
+            let side = 2 * size_field(&name, "radius", (big_r * lens.r_max() - 1e-6).ceil())?;
+            (
+                side,
+                side,
+                Geometry::Whole {
+                    lens,
+                    radius: big_r,
+                    centre: side as f64 / 2.0,
+                },
+            )
+        }
+        ViewKind::Fovea { size } => {
+            let s = size_field(&name, "size", opt(*size, 2.0 * (big_r * r0).round()))?;
+            (
+                s,
+                s,
+                Geometry::Fovea {
+                    tan_theta0: theta0.tan(),
+                    half: s as f64 / 2.0,
+                },
+            )
+        }
+        ViewKind::ParaFovea { rings, sectors } => {
+            let h = size_field(&name, "rings", opt(*rings, big_r * (r1 - r0)))?;
+            let w = size_field(&name, "sectors", opt(*sectors, default_sectors))?;
+            (
+                w,
+                h,
+                Geometry::Band {
+                    model: adwaf.clone(),
+                    r_start: r0,
+                    r_end: r1,
+                    rings: h as f64,
+                    sectors: w as f64,
+                },
+            )
+        }
+        ViewKind::Polar { rings, sectors } => {
+            let h = size_field(&name, "rings", opt(*rings, big_r * r_max))?;
+            let w = size_field(&name, "sectors", opt(*sectors, default_sectors))?;
+            (
+                w,
+                h,
+                Geometry::Band {
+                    model: adwaf.clone(),
+                    r_start: 0.0,
+                    r_end: r_max,
+                    rings: h as f64,
+                    sectors: w as f64,
+                },
+            )
+        }
+        ViewKind::Rf { layout, n0 } => {
+            let [_, _, _, theta_max] = adwaf.boundaries();
+            let grid = RfGrid::new(*layout, *n0 as usize, theta0, theta_max).map_err(model_err)?;
+            let chip = grid.model().map_err(model_err)?;
+            let h = size_field(&name, "rings", grid.rings.len() as f64)?;
+            let w = size_field(&name, "n0", f64::from(*n0))?;
+            (
+                w,
+                h,
+                Geometry::Rf {
+                    grid,
+                    chip,
+                    tan_max: theta_max.tan(),
+                },
+            )
+        }
+    };
+    if width as u64 * height as u64 > MAX_VIEW_PIXELS {
+        return Err(ViewError::TooLarge {
+            view: name,
+            width,
+            height,
+        });
+    }
+    Ok((name, width, height, geometry))
+}
+
 impl<'a> View<'a> {
     /// Bind `spec` to `input` (the image the view is sampled from).
     pub fn new(spec: &ViewSpec, input: &'a dyn Projector) -> Result<View<'a>, ViewError> {
-        let name = spec.name().to_string();
-        let model_err = |source| ViewError::Model {
-            view: name.clone(),
-            source,
-        };
-        let adwaf = spec.adwaf.model().map_err(model_err)?;
-        let big_r = spec.adwaf.rmax_px;
-        if !(big_r.is_finite() && big_r > 0.0 && big_r <= MAX_VIEW_SIDE / 2.0) {
-            return Err(ViewError::InvalidSize {
-                view: name,
-                field: "rmax_px",
-                value: big_r,
-                constraint: "the AdWAF radius must be > 0 and ≤ 32768 pixels",
-            });
-        }
-        let [r0, r1, _, r_max] = adwaf.boundary_heights();
-        let [theta0, ..] = adwaf.boundaries();
-        let default_sectors = TAU * big_r * adwaf.c()[1] * adwaf.k();
-        let opt = |v: Option<u32>, default: f64| v.map_or(default, f64::from);
-        let (width, height, geometry) = match &spec.kind {
-            ViewKind::Whole { lens } => {
-                let lens = match lens {
-                    Some(l) => l.build().map_err(model_err)?,
-                    None => Lens::AdWaf(adwaf.clone()),
-                };
-                let side = 2 * size_field(&name, "radius", (big_r * lens.r_max() - 1e-6).ceil())?;
-                (
-                    side,
-                    side,
-                    Geometry::Whole {
-                        lens,
-                        radius: big_r,
-                        centre: side as f64 / 2.0,
-                    },
-                )
-            }
-            ViewKind::Fovea { size } => {
-                let s = size_field(&name, "size", opt(*size, 2.0 * (big_r * r0).round()))?;
-                (
-                    s,
-                    s,
-                    Geometry::Fovea {
-                        tan_theta0: theta0.tan(),
-                        half: s as f64 / 2.0,
-                    },
-                )
-            }
-            ViewKind::ParaFovea { rings, sectors } => {
-                let h = size_field(&name, "rings", opt(*rings, big_r * (r1 - r0)))?;
-                let w = size_field(&name, "sectors", opt(*sectors, default_sectors))?;
-                (
-                    w,
-                    h,
-                    Geometry::Band {
-                        model: adwaf.clone(),
-                        r_start: r0,
-                        r_end: r1,
-                        rings: h as f64,
-                        sectors: w as f64,
-                    },
-                )
-            }
-            ViewKind::Polar { rings, sectors } => {
-                let h = size_field(&name, "rings", opt(*rings, big_r * r_max))?;
-                let w = size_field(&name, "sectors", opt(*sectors, default_sectors))?;
-                (
-                    w,
-                    h,
-                    Geometry::Band {
-                        model: adwaf.clone(),
-                        r_start: 0.0,
-                        r_end: r_max,
-                        rings: h as f64,
-                        sectors: w as f64,
-                    },
-                )
-            }
-            ViewKind::Rf { layout, n0 } => {
-                let [_, _, _, theta_max] = adwaf.boundaries();
-                let grid =
-                    RfGrid::new(*layout, *n0 as usize, theta0, theta_max).map_err(model_err)?;
-                let chip = grid.model().map_err(model_err)?;
-                let h = size_field(&name, "rings", grid.rings.len() as f64)?;
-                let w = size_field(&name, "n0", f64::from(*n0))?;
-                (
-                    w,
-                    h,
-                    Geometry::Rf {
-                        grid,
-                        chip,
-                        tan_max: theta_max.tan(),
-                    },
-                )
-            }
-        };
+        let (name, width, height, geometry) = layout(spec)?;
         Ok(View {
             name,
             width,

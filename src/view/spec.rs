@@ -1,5 +1,6 @@
 //! `ViewSpec`: a view's description as written in RON.
 
+use crate::model::paper::FIG4_DEG;
 use crate::model::{AdWaf, LensSpec, ModelError, RfLayout};
 use serde::{Deserialize, Serialize};
 
@@ -29,16 +30,16 @@ pub struct AdWafParams {
 }
 
 fn d_theta0() -> f64 {
-    9.826
+    FIG4_DEG[0]
 }
 fn d_theta1() -> f64 {
-    19.107
+    FIG4_DEG[1]
 }
 fn d_theta2() -> f64 {
-    34.715
+    FIG4_DEG[2]
 }
 fn d_theta_max() -> f64 {
-    60.0
+    FIG4_DEG[3]
 }
 fn d_c() -> [f64; 4] {
     [1.0; 4]
