@@ -144,11 +144,7 @@ fn value_noise(x: f64, y: f64, seed: u64) -> f64 {
 /// The scene's colour at planar position `(X, Y)`, channels in `[0, 1]`.
 pub fn scene_rgb(x: f64, y: f64) -> [f64; 3] {
     let rho = x.hypot(y);
-    let check = if (Checkerboard { square: 0.05 }).value(x, y) > 0.5 {
-        1.0
-    } else {
-        0.0
-    };
+    let check = Checkerboard { square: 0.05 }.value(x, y);
     let star = 0.5 + 0.5 * (48.0 * y.atan2(x)).sin().signum();
     let mut noise = [0.0; 3];
     for (c, n) in noise.iter_mut().enumerate() {
