@@ -351,3 +351,53 @@ fn tiny_and_huge_views_never_panic() {
         Err(ViewError::InvalidSize { .. })
     ));
 }
+
+// Issue 16: duplicate view names overwrote each other's output; names became file names
+// unchecked; a view set's total size was not capped (eight 16000² fovea views were
+// accepted, ~50 GB). Each is now a typed error from the specs, before any allocation.
+#[test]
+fn view_sets_are_checked_before_anything_is_built() {
+    let dup =
+        "ViewConfig(views: [(kind: Fovea()), (kind: Whole()), (kind: Fovea(size: Some(50)))])";
+    match parse_config(dup) {
+        Err(
+            e @ ViewError::DuplicateName {
+                first: 1,
+                second: 3,
+                ..
+            },
+        ) => {
+            assert!(e.to_string().contains("'fovea'"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+    for name in ["../../../tmp/x", "/tmp/x", "", ".hidden", "a b"] {
+        let text = format!("ViewConfig(views: [(name: Some({name:?}), kind: Fovea())])");
+        assert!(
+            matches!(parse_config(&text), Err(ViewError::BadName { .. })),
+            "{name}"
+        );
+    }
+    let eight = (0..8)
+        .map(|i| format!("(name: Some(\"f{i}\"), kind: Fovea(size: Some(4000)))"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    match parse_config(&format!("ViewConfig(views: [{eight}])")) {
+        Err(e @ ViewError::SetTooLarge { views: 8, .. }) => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains(&fovea::view::MAX_VIEW_SET_PIXELS.to_string()),
+                "{msg}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let one = "ViewConfig(views: [(kind: Fovea(size: Some(16000)))])";
+    assert!(matches!(parse_config(one), Err(ViewError::TooLarge { .. })));
+    // The default set passes, and a spec's size is known without building it.
+    ViewConfig::default().validate().unwrap();
+    let (w, h) = spec(ViewKind::Fovea { size: Some(300) })
+        .output_size()
+        .unwrap();
+    assert_eq!((w, h), (300, 300));
+}

@@ -5,7 +5,10 @@
 //! `θ(r)`, the slope `dr/dθ`, and from them the radial and tangential magnifications
 //! `dr/dh` and `r/h` with respect to the normalised object height `h = tan θ / tan θmax`.
 //! Later code (remap, views, calibration, simulation) uses any lens through that trait or
-//! through the [`Lens`] enum, which dispatches to the concrete models.
+//! through the [`Lens`] enum, which dispatches to the concrete models, and a lens on a
+//! sensor through [`camera::Camera`], the crate's one camera model (projection of 3D
+//! points, unprojection, Jacobians for a fit, the unchecked [`WafIntrinsics`] an optimiser
+//! varies, and the rigid [`Pose`]).
 //!
 //! # Conventions
 //! - Angles are radians in code and degrees only at the user interface (`*_deg` fields of
@@ -75,7 +78,8 @@ pub enum OutsideFov {
 /// Why a lens could not be built or a quantity not evaluated.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ModelError {
-    /// A parameter violates a constraint of the model.
+    /// A parameter violates a constraint of the model (numbers printed by
+    /// [`fmt_number`]: `1e300`, not 301 digits).
     #[error("invalid lens parameter {param} = {}: {constraint}", fmt_number(*value))]
     InvalidParameter {
         /// Parameter name as the user writes it (`theta0`, `c2`, `a1`, …).
