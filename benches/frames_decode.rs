@@ -2,7 +2,7 @@
 //! frames_decode`). Prints ms per frame; asserts nothing.
 
 use fovea::frame::encode::{encode_rgb8, test_pattern};
-use fovea::frame::{Decoder, FramePool, OutputFormat, PixelFormat};
+use fovea::frame::{Decoder, FramePool, PixelFormat, PixelKind};
 use fovea::record::{Recorder, RecorderOptions};
 use fovea::source::pattern::{PatternSource, PatternSpec};
 use fovea::source::FrameSource;
@@ -33,9 +33,9 @@ fn main() {
                 continue;
             }
         };
-        let mut out = vec![0u8; OutputFormat::Rgb8.len(w, h)];
+        let mut out = vec![0u8; PixelKind::Rgb8.len(w, h)];
         let mut results = Vec::new();
-        for o in [OutputFormat::Gray8, OutputFormat::Rgb8] {
+        for o in [PixelKind::Gray8, PixelKind::Rgb8] {
             results.push(time(|| {
                 let _ = decoder.decode_into(&format, &bytes, o, &mut out);
             }));

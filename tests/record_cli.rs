@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use assert_cmd::Command;
-use fovea::frame::{Decoder, FramePool, OutputFormat};
+use fovea::frame::{Decoder, FramePool, PixelKind};
 use fovea::record::{ReadEnd, RecordingReader};
 use fovea::source::replay::{ReplayOptions, ReplaySource};
 use fovea::source::{FrameSource, SourceError};
@@ -43,13 +43,13 @@ fn every_sample_replays_and_decodes() {
         let info = src.stream().clone();
         let pool = FramePool::new(2);
         let mut decoder = Decoder::new();
-        let mut rgb = vec![0u8; OutputFormat::Rgb8.len(info.format.width, info.format.height)];
+        let mut rgb = vec![0u8; PixelKind::Rgb8.len(info.format.width, info.format.height)];
         let mut n = 0;
         loop {
             match src.next_frame(&pool, Duration::from_secs(1)) {
                 Ok(f) => {
                     decoder
-                        .decode_into(&f.format, f.bytes(), OutputFormat::Rgb8, &mut rgb)
+                        .decode_into(&f.format, f.bytes(), PixelKind::Rgb8, &mut rgb)
                         .unwrap();
                     n += 1;
                 }

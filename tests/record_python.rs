@@ -8,7 +8,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use fovea::frame::{decode_into, FramePool, OutputFormat, PixelFormat};
+use fovea::frame::{decode_into, FramePool, PixelFormat, PixelKind};
 use fovea::record::{Recorder, RecorderOptions, RecordingReader};
 use fovea::source::pattern::{PatternSource, PatternSpec};
 use fovea::source::FrameSource;
@@ -156,8 +156,8 @@ fn the_pypi_mcap_reader_decodes_our_recordings_to_the_same_frames() {
                 assert_eq!(m["format"], "jpeg");
                 // Pillow (libjpeg) and zune-jpeg round differently by a little.
                 let theirs = std::fs::read(out_dir.join(format!("{n}.rgb"))).unwrap();
-                let mut ours = vec![0u8; OutputFormat::Rgb8.len(f.format.width, f.format.height)];
-                decode_into(&f.format, f.bytes(), OutputFormat::Rgb8, &mut ours).unwrap();
+                let mut ours = vec![0u8; PixelKind::Rgb8.len(f.format.width, f.format.height)];
+                decode_into(&f.format, f.bytes(), PixelKind::Rgb8, &mut ours).unwrap();
                 assert_eq!(theirs.len(), ours.len());
                 let diffs: Vec<u8> = theirs
                     .iter()

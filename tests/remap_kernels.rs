@@ -449,3 +449,103 @@ fn area_without_a_base_fills_what_the_map_does_not_show() {
         }
     }
 }
+
+/// The fixed-point bilinear value of output pixel `m` of `lut`, computed pixel by pixel
+/// from the LUT with nothing precomputed: the exact arithmetic `FixedPlan` promises
+/// (one rounding to `bits` fraction bits, two horizontal lerps, a vertical one, one
+/// rounding shift; neighbours off the input are the fill value).
+fn fixed_reference(src: &Image, p: [f64; 2], bits: u32, fill: [u8; 3], out: &mut [u8]) {
+    let ch = src.kind.channels();
+    let (w, h) = (src.width as i64, src.height as i64);
+    if p[0].is_nan() {
+        out.copy_from_slice(&fill[..ch]);
+        return;
+    }
+    let scale = f64::from(1u32 << bits);
+    let (qx, qy) = (
+        ((p[0] - 0.5) * scale).round(),
+        ((p[1] - 0.5) * scale).round(),
+    );
+    if !(qx.abs() < 1e15 && qy.abs() < 1e15) {
+        out.copy_from_slice(&fill[..ch]);
+        return;
+    }
+    let (qx, qy) = (qx as i64, qy as i64);
+    let (x0, y0) = (qx >> bits, qy >> bits);
+    if !(x0 >= -1 && y0 >= -1 && x0 < w && y0 < h) {
+        out.copy_from_slice(&fill[..ch]);
+        return;
+    }
+    let mask = (1i64 << bits) - 1;
+    let (fx, fy) = ((qx & mask) as i32, (qy & mask) as i32);
+    for (c, o) in out.iter_mut().enumerate() {
+        let px = |x: i64, y: i64| -> i32 {
+            if x >= 0 && y >= 0 && x < w && y < h {
+                i32::from(src.data[(y * w + x) as usize * ch + c])
+            } else {
+                i32::from(fill[c])
+            }
+        };
+        let (p00, p01, p10, p11) = (
+            px(x0, y0),
+            px(x0 + 1, y0),
+            px(x0, y0 + 1),
+            px(x0 + 1, y0 + 1),
+        );
+        let top = (p00 << bits) + (p01 - p00) * fx;
+        let bot = (p10 << bits) + (p11 - p10) * fx;
+        *o = (((top << bits) + (bot - top) * fy + (1 << (2 * bits - 1))) >> (2 * bits)) as u8;
+    }
+}
+
+/// Whatever order a plan walks its output in (row by row, or in tiles for views whose
+/// rows cross the input, such as the polar view), every pixel of every default view is the
+/// fixed-point formula's value, bit for bit, in both pixel kinds and at both precisions.
+#[test]
+fn fixed_point_plans_are_bit_exact_on_every_default_view() {
+    use fovea::calib::Calibration;
+    use fovea::view::{View, ViewConfig};
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, std::path::Path::new("example-waf.ron")).unwrap();
+    for (w, h) in [(320, 240), (640, 480)] {
+        let cam = calib.scaled_to(w, h).unwrap().camera();
+        let rgb = pattern(w as usize, h as usize, PixelKind::Rgb8, |x, y, c| {
+            128.0 + 100.0 * ((x * 0.37 + c as f64).sin() * (y * 0.23).cos())
+        });
+        let fill = [7, 70, 170];
+        for spec in &ViewConfig::default().views {
+            let view = View::new(spec, &cam).unwrap();
+            let lut = view.lut().unwrap();
+            for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
+                let img = rgb.to_kind(kind);
+                let src = img.as_ref();
+                for bits in [5, 10] {
+                    let plan = view
+                        .remapper(
+                            &lut,
+                            Interp::Fixed { frac_bits: bits },
+                            InputLayout::of(&src),
+                            fill,
+                        )
+                        .unwrap();
+                    let mut out = Image::new(view.width(), view.height(), kind).unwrap();
+                    plan.run(&src, &mut out.as_mut()).unwrap();
+                    let ch = kind.channels();
+                    let mut want = vec![0u8; ch];
+                    for (i, (got, p)) in out.data.chunks_exact(ch).zip(lut.positions()).enumerate()
+                    {
+                        fixed_reference(&img, *p, bits, fill, &mut want);
+                        assert_eq!(
+                            got,
+                            &want[..],
+                            "{w}x{h} {} {kind} fixed{bits}: pixel {i} ({}, {})",
+                            view.name(),
+                            i % view.width(),
+                            i / view.width()
+                        );
+                    }
+                }
+            }
+        }
+    }
+}

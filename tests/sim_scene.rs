@@ -227,7 +227,8 @@ fn invalid_scenes_say_what_and_where() {
 
 #[test]
 fn sim_source_delivers_the_sensor_format_the_scene_asks_for() {
-    use fovea::frame::decode::{Decoder, OutputFormat};
+    use fovea::frame::decode::Decoder;
+    use fovea::frame::PixelKind;
     use fovea::frame::{FourCc, FramePool};
     use fovea::source::sim::{SimOptions, SimSource};
     use fovea::source::FrameSource;
@@ -254,7 +255,7 @@ fn sim_source_delivers_the_sensor_format_the_scene_asks_for() {
         // the grey level it encodes.
         let mut rgb = vec![0u8; 320 * 240 * 3];
         Decoder::new()
-            .decode_into(&frame.format, frame.bytes(), OutputFormat::Rgb8, &mut rgb)
+            .decode_into(&frame.format, frame.bytes(), PixelKind::Rgb8, &mut rgb)
             .unwrap();
         let gray: Vec<u8> = rgb.chunks(3).map(|p| p[1]).collect();
         let err = gray

@@ -3,7 +3,8 @@
 //! vivid's 75% colour bars with its on-screen text at the top.
 
 use assert_cmd::Command;
-use fovea::frame::decode::{decode_into, OutputFormat};
+use fovea::frame::decode::decode_into;
+use fovea::frame::PixelKind;
 use fovea::frame::{FourCc, FramePool};
 use fovea::source::replay::{ReplayOptions, ReplaySource};
 use fovea::source::{FrameSource, SourceError};
@@ -56,10 +57,10 @@ fn vivid_recording_replays_as_the_driver_delivered_it() {
             "driver timestamps {dt} ns apart, period {period} ns"
         );
     }
-    let mut rgb = vec![0u8; OutputFormat::Rgb8.len(640, 480)];
+    let mut rgb = vec![0u8; PixelKind::Rgb8.len(640, 480)];
     for f in &frames {
         assert_eq!(f.bytes().len(), 640 * 480 * 2);
-        decode_into(&info.format, f.bytes(), OutputFormat::Rgb8, &mut rgb).unwrap();
+        decode_into(&info.format, f.bytes(), PixelKind::Rgb8, &mut rgb).unwrap();
         for (i, want) in BARS_75.iter().enumerate() {
             let (x, y) = ((2 * i + 1) * 640 / 16, 480 * 3 / 4);
             let p = &rgb[(y * 640 + x) * 3..][..3];

@@ -3,7 +3,7 @@
 use super::{print_json, print_out, table};
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use fovea::frame::{Decoder, FramePool, OutputFormat, PixelFormat};
+use fovea::frame::{Decoder, FramePool, PixelFormat, PixelKind};
 use fovea::record::{scan, ReadEnd, RecordingReader};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -147,9 +147,9 @@ fn export(args: ExportArgs) -> Result<()> {
             Some(PixelFormat::Grey | PixelFormat::Y16)
         );
         let out = if args.gray || grey_source {
-            OutputFormat::Gray8
+            PixelKind::Gray8
         } else {
-            OutputFormat::Rgb8
+            PixelKind::Rgb8
         };
         pixels.resize(out.len(f.format.width, f.format.height), 0);
         if let Err(e) = decoder.decode_into(&f.format, f.bytes(), out, &mut pixels) {
@@ -176,13 +176,13 @@ fn export(args: ExportArgs) -> Result<()> {
     ))
 }
 
-fn write_png(path: &Path, w: u32, h: u32, out: OutputFormat, pixels: &[u8]) -> Result<()> {
+fn write_png(path: &Path, w: u32, h: u32, out: PixelKind, pixels: &[u8]) -> Result<()> {
     let file =
         std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
     enc.set_color(match out {
-        OutputFormat::Gray8 => png::ColorType::Grayscale,
-        OutputFormat::Rgb8 => png::ColorType::Rgb,
+        PixelKind::Gray8 => png::ColorType::Grayscale,
+        PixelKind::Rgb8 => png::ColorType::Rgb,
     });
     enc.set_depth(png::BitDepth::Eight);
     let mut writer = enc

@@ -9,8 +9,16 @@
 //! uses the standard tables, as the MJPEG convention says.
 //!
 //! A short, corrupt or inconsistent frame is a [`DecodeError`]; no input panics.
+//!
+//! # Limits
+//! A decoded image is at most [`MAX_SIDE`] pixels wide or high and [`MAX_PIXELS`] pixels
+//! in all (an Rgb8 image of that size is 192 MiB). [`output_len`] checks a format against
+//! them before the caller allocates the output, and every decode checks again before it
+//! writes; an MJPEG frame's own header size is read and compared with the stream's before
+//! the JPEG decoder allocates anything, so a frame that claims 65535×65535 costs nothing.
 
 use super::{FourCc, FrameFormat, PixelFormat};
+use crate::remap::PixelKind;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use thiserror::Error;
 use zune_jpeg::zune_core::bytestream::ZCursor;
@@ -18,30 +26,30 @@ use zune_jpeg::zune_core::colorspace::ColorSpace;
 use zune_jpeg::zune_core::options::DecoderOptions;
 use zune_jpeg::JpegDecoder;
 
-/// What a decoder produces.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum OutputFormat {
-    /// One byte per pixel, rows tightly packed.
-    Gray8,
-    /// Three bytes per pixel (R, G, B), rows tightly packed.
-    Rgb8,
-}
+/// Largest width or height of a decoded image, pixels.
+pub const MAX_SIDE: u32 = 16_384;
+/// Largest pixel count of a decoded image: 2²⁶ (67 Mpx, 192 MiB as Rgb8).
+pub const MAX_PIXELS: u64 = 1 << 26;
 
-impl OutputFormat {
-    /// Bytes per output pixel.
-    pub fn channels(self) -> usize {
-        match self {
-            OutputFormat::Gray8 => 1,
-            OutputFormat::Rgb8 => 3,
-        }
+/// Bytes the decoded `kind` image of a `format` frame needs, after checking the format's
+/// size against [`MAX_SIDE`] and [`MAX_PIXELS`]: call it before allocating the output.
+pub fn output_len(format: &FrameFormat, kind: PixelKind) -> Result<usize, DecodeError> {
+    let (w, h) = (format.width, format.height);
+    if w == 0 || h == 0 {
+        return Err(DecodeError::BadFormat {
+            format: *format,
+            reason: "zero width or height",
+        });
     }
-
-    /// Bytes a `width × height` output needs.
-    pub fn len(self, width: u32, height: u32) -> usize {
-        (width as usize)
-            .saturating_mul(height as usize)
-            .saturating_mul(self.channels())
+    if w > MAX_SIDE || h > MAX_SIDE || u64::from(w) * u64::from(h) > MAX_PIXELS {
+        return Err(DecodeError::TooLarge {
+            width: w,
+            height: h,
+            max_side: MAX_SIDE,
+            max_pixels: MAX_PIXELS,
+        });
     }
+    Ok(kind.len(w, h))
 }
 
 /// Why a frame could not be decoded. The frame is at fault (or the format the caller said
@@ -62,6 +70,21 @@ pub enum DecodeError {
         format: FrameFormat,
         /// What is wrong with it.
         reason: &'static str,
+    },
+    /// The image would be larger than the decoders' limits ([`MAX_SIDE`], [`MAX_PIXELS`]).
+    #[error(
+        "a {width}x{height} image is over the decoding limit (sides ≤ {max_side}, at most \
+         {max_pixels} pixels): not decoded"
+    )]
+    TooLarge {
+        /// Width the frame claims.
+        width: u32,
+        /// Height the frame claims.
+        height: u32,
+        /// [`MAX_SIDE`].
+        max_side: u32,
+        /// [`MAX_PIXELS`].
+        max_pixels: u64,
     },
     /// The frame holds fewer bytes than its format needs.
     #[error("short {fourcc} frame: {got} bytes, {expected} needed")]
@@ -87,7 +110,7 @@ pub enum DecodeError {
         /// The JPEG decoder's message.
         reason: String,
     },
-    /// The JPEG decodes to a different size than the stream's.
+    /// The JPEG's header gives a different size than the stream's.
     #[error("MJPEG frame is {got_width}x{got_height}, the stream is {width}x{height}")]
     JpegSize {
         /// Stream width.
@@ -121,7 +144,7 @@ impl Decoder {
         &mut self,
         format: &FrameFormat,
         src: &[u8],
-        out: OutputFormat,
+        out: PixelKind,
         dst: &mut [u8],
     ) -> Result<(), DecodeError> {
         decode_with(format, src, out, dst, &mut self.jpeg_scratch)
@@ -133,7 +156,7 @@ impl Decoder {
 pub fn decode_into(
     format: &FrameFormat,
     src: &[u8],
-    out: OutputFormat,
+    out: PixelKind,
     dst: &mut [u8],
 ) -> Result<(), DecodeError> {
     Decoder::new().decode_into(format, src, out, dst)
@@ -142,7 +165,7 @@ pub fn decode_into(
 fn decode_with(
     format: &FrameFormat,
     src: &[u8],
-    out: OutputFormat,
+    out: PixelKind,
     dst: &mut [u8],
     jpeg_scratch: &mut Vec<u8>,
 ) -> Result<(), DecodeError> {
@@ -157,13 +180,7 @@ fn decode_with(
         reason,
     };
     let (w, h) = (format.width as usize, format.height as usize);
-    if w == 0 || h == 0 {
-        return Err(bad("zero width or height"));
-    }
-    let need_out = w
-        .checked_mul(h)
-        .and_then(|n| n.checked_mul(out.channels()))
-        .ok_or(bad("size overflows"))?;
+    let need_out = output_len(format, out)?;
     if dst.len() < need_out {
         return Err(DecodeError::OutputTooSmall {
             expected: need_out,
@@ -216,29 +233,27 @@ fn decode_with(
     for (y, dst_row) in dst.chunks_exact_mut(out_w).enumerate() {
         let s = row(y);
         match (pixel, out) {
-            (PixelFormat::Yuyv, OutputFormat::Gray8) => luma_422(s, 0, dst_row),
-            (PixelFormat::Uyvy, OutputFormat::Gray8) => luma_422(s, 1, dst_row),
-            (PixelFormat::Yuyv, OutputFormat::Rgb8) => rgb_422(s, [0, 1, 2, 3], dst_row),
-            (PixelFormat::Uyvy, OutputFormat::Rgb8) => rgb_422(s, [1, 0, 3, 2], dst_row),
-            (PixelFormat::Grey | PixelFormat::Nv12, OutputFormat::Gray8) => {
-                dst_row.copy_from_slice(s)
-            }
-            (PixelFormat::Grey, OutputFormat::Rgb8) => {
+            (PixelFormat::Yuyv, PixelKind::Gray8) => luma_422(s, 0, dst_row),
+            (PixelFormat::Uyvy, PixelKind::Gray8) => luma_422(s, 1, dst_row),
+            (PixelFormat::Yuyv, PixelKind::Rgb8) => rgb_422(s, [0, 1, 2, 3], dst_row),
+            (PixelFormat::Uyvy, PixelKind::Rgb8) => rgb_422(s, [1, 0, 3, 2], dst_row),
+            (PixelFormat::Grey | PixelFormat::Nv12, PixelKind::Gray8) => dst_row.copy_from_slice(s),
+            (PixelFormat::Grey, PixelKind::Rgb8) => {
                 for (d, &g) in dst_row.chunks_exact_mut(3).zip(s) {
                     d.fill(g);
                 }
             }
-            (PixelFormat::Y16, OutputFormat::Gray8) => {
+            (PixelFormat::Y16, PixelKind::Gray8) => {
                 for (d, p) in dst_row.iter_mut().zip(s.chunks_exact(2)) {
                     *d = p[1];
                 }
             }
-            (PixelFormat::Y16, OutputFormat::Rgb8) => {
+            (PixelFormat::Y16, PixelKind::Rgb8) => {
                 for (d, p) in dst_row.chunks_exact_mut(3).zip(s.chunks_exact(2)) {
                     d.fill(p[1]);
                 }
             }
-            (PixelFormat::Nv12, OutputFormat::Rgb8) => {
+            (PixelFormat::Nv12, PixelKind::Rgb8) => {
                 let uv_start = stride * h + (y / 2) * stride;
                 let uv = &src[uv_start..uv_start + row_bytes];
                 for ((d, ys), c) in dst_row
@@ -249,10 +264,10 @@ fn decode_with(
                     yuv_pair(ys[0], ys[1], c[0], c[1], d);
                 }
             }
-            (PixelFormat::Rgb24, OutputFormat::Gray8) => rgb_to_gray(s, [0, 1, 2], dst_row),
-            (PixelFormat::Bgr24, OutputFormat::Gray8) => rgb_to_gray(s, [2, 1, 0], dst_row),
-            (PixelFormat::Rgb24, OutputFormat::Rgb8) => dst_row.copy_from_slice(s),
-            (PixelFormat::Bgr24, OutputFormat::Rgb8) => {
+            (PixelFormat::Rgb24, PixelKind::Gray8) => rgb_to_gray(s, [0, 1, 2], dst_row),
+            (PixelFormat::Bgr24, PixelKind::Gray8) => rgb_to_gray(s, [2, 1, 0], dst_row),
+            (PixelFormat::Rgb24, PixelKind::Rgb8) => dst_row.copy_from_slice(s),
+            (PixelFormat::Bgr24, PixelKind::Rgb8) => {
                 for (d, p) in dst_row.chunks_exact_mut(3).zip(s.chunks_exact(3)) {
                     d.copy_from_slice(&[p[2], p[1], p[0]]);
                 }
@@ -332,7 +347,7 @@ fn rgb_to_gray(s: &[u8], order: [usize; 3], dst: &mut [u8]) {
 fn decode_jpeg(
     format: &FrameFormat,
     src: &[u8],
-    out: OutputFormat,
+    out: PixelKind,
     dst: &mut [u8],
     scratch: &mut Vec<u8>,
 ) -> Result<(), DecodeError> {
@@ -348,6 +363,17 @@ fn decode_jpeg(
             "no end-of-image marker (frame truncated)".to_string(),
         ));
     }
+    // The size the frame claims, checked before the JPEG decoder allocates for it.
+    let (got_width, got_height) = jpeg_size(&src[..end])
+        .ok_or_else(|| jpeg_err("no frame header (SOF) before the scan".into()))?;
+    if (got_width, got_height) != (format.width as usize, format.height as usize) {
+        return Err(DecodeError::JpegSize {
+            width: format.width,
+            height: format.height,
+            got_width,
+            got_height,
+        });
+    }
     let src = match sos_without_dht(&src[..end]) {
         Some(sos) => {
             scratch.clear();
@@ -359,8 +385,8 @@ fn decode_jpeg(
         None => &src[..end],
     };
     let colorspace = match out {
-        OutputFormat::Gray8 => ColorSpace::Luma,
-        OutputFormat::Rgb8 => ColorSpace::RGB,
+        PixelKind::Gray8 => ColorSpace::Luma,
+        PixelKind::Rgb8 => ColorSpace::RGB,
     };
     let options = DecoderOptions::default()
         .jpeg_set_out_colorspace(colorspace)
@@ -391,6 +417,36 @@ fn decode_jpeg(
         Ok(r) => r,
         // A JPEG decoder bug must not take the driver down: the frame is corrupt to us.
         Err(_) => Err(jpeg_err("JPEG decoder panicked on this frame".into())),
+    }
+}
+
+/// The size in a JPEG's frame header (the first SOFn marker before the scan), `None` if
+/// there is none or the headers are malformed.
+pub fn jpeg_size(jpeg: &[u8]) -> Option<(usize, usize)> {
+    if jpeg.get(..2)? != [0xFF, 0xD8] {
+        return None;
+    }
+    let mut i = 2;
+    loop {
+        if *jpeg.get(i)? != 0xFF {
+            return None;
+        }
+        match *jpeg.get(i + 1)? {
+            0xFF => i += 1, // fill byte
+            0xDA | 0xD9 => return None,
+            0x01 | 0xD0..=0xD7 => i += 2,
+            // SOF0..SOF15 except DHT (C4), JPG (C8) and DAC (CC).
+            m @ 0xC0..=0xCF if !matches!(m, 0xC4 | 0xC8 | 0xCC) => {
+                // Length (2), precision (1), height (2), width (2).
+                let h = u16::from_be_bytes([*jpeg.get(i + 5)?, *jpeg.get(i + 6)?]);
+                let w = u16::from_be_bytes([*jpeg.get(i + 7)?, *jpeg.get(i + 8)?]);
+                return Some((usize::from(w), usize::from(h)));
+            }
+            _ => {
+                let len = u16::from_be_bytes([*jpeg.get(i + 2)?, *jpeg.get(i + 3)?]);
+                i += 2 + usize::from(len);
+            }
+        }
     }
 }
 

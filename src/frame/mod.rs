@@ -2,7 +2,10 @@
 //! and [`FourCc`], the [`FramePool`] whose buffers frames live in, and the decoders to
 //! Gray8 / Rgb8 ([`decode`]).
 //!
-//! This module does no I/O and starts no threads. A frame's bytes are exactly what the
+//! This module does no I/O and starts no threads. What the decoders produce is a
+//! [`PixelKind`], the remap module's type (re-exported here): `frame` depends on `remap`
+//! (the maths layer, which depends on nothing), never the other way round, so that there is
+//! one pixel-kind type for the decoders and the kernels. A frame's bytes are exactly what the
 //! driver delivered (or what was recorded): decoding is the processing thread's job, never
 //! the capture thread's.
 //!
@@ -17,7 +20,8 @@ pub mod decode;
 pub mod encode;
 mod pool;
 
-pub use decode::{decode_into, DecodeError, Decoder, OutputFormat};
+pub use crate::remap::PixelKind;
+pub use decode::{decode_into, DecodeError, Decoder};
 pub use pool::{FramePool, PooledBuf};
 
 use serde::{Deserialize, Serialize};

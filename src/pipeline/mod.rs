@@ -43,7 +43,7 @@ pub use publisher::{SubscriberStats, Subscription};
 pub use stats::Stats;
 
 use crate::calib::{CalibError, Calibration};
-use crate::frame::decode::{Decoder, OutputFormat};
+use crate::frame::decode::Decoder;
 use crate::frame::{Frame, FrameFormat, FramePool};
 use crate::record::RecordError;
 use crate::record::{Recorder, RecorderOptions};
@@ -305,10 +305,7 @@ impl PipelineBuilder {
         if self.views.views.is_empty() {
             return Err(PipelineError::Config("the view set is empty".into()));
         }
-        let output = match self.output {
-            PixelKind::Gray8 => OutputFormat::Gray8,
-            PixelKind::Rgb8 => OutputFormat::Rgb8,
-        };
+        let output = self.output;
         let mut src = factory()?;
         let stream = src.stream().clone();
         // Build the views now, so a calibration or view that cannot work is an error at
@@ -638,16 +635,13 @@ impl ViewSet {
         specs: &[Arc<ViewSpec>],
         format: &FrameFormat,
         interp: Interp,
-        output: OutputFormat,
+        output: PixelKind,
         fill: u8,
     ) -> Result<ViewSet, PipelineError> {
         let (w, h) = (format.width, format.height);
         let calib = for_frame(calibration, w, h)?;
         let camera = calib.camera();
-        let kind = match output {
-            OutputFormat::Gray8 => PixelKind::Gray8,
-            OutputFormat::Rgb8 => PixelKind::Rgb8,
-        };
+        let kind = output;
         let layout = InputLayout::packed(w as usize, h as usize, kind);
         let mut views = Vec::with_capacity(specs.len());
         for spec in specs {
@@ -683,7 +677,7 @@ struct ProcessCtx {
     calibration: Calibration,
     specs: Vec<Arc<ViewSpec>>,
     interp: Interp,
-    output: OutputFormat,
+    output: PixelKind,
     fill: u8,
     parallel: bool,
     publisher: Arc<Publisher>,

@@ -16,8 +16,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use super::image::{ImageMut, ImageRef, PixelKind};
-use super::kernels::{check_output, FixedPlan, InputLayout};
+use super::layout::{check_output, InputLayout};
 use super::lut::Lut;
+use super::point::FixedPlan;
 use super::{try_vec, try_with_capacity, RemapError};
 
 /// Most samples per axis for one output pixel.

@@ -2,7 +2,9 @@
 
 use super::{check_size, try_vec, RemapError};
 
-/// The pixel layouts the kernels sample.
+/// The pixel layouts the kernels sample and the frame decoders produce
+/// ([`frame::decode`](crate::frame::decode)): one type for both, so a decoded frame feeds a
+/// remap plan without a conversion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 pub enum PixelKind {
     /// One 8-bit grey channel.
@@ -18,6 +20,14 @@ impl PixelKind {
             PixelKind::Gray8 => 1,
             PixelKind::Rgb8 => 3,
         }
+    }
+
+    /// Bytes a tightly packed `width × height` image of this kind needs (saturating: a
+    /// size that overflows is refused by every consumer's own size check).
+    pub fn len(self, width: u32, height: u32) -> usize {
+        (width as usize)
+            .saturating_mul(height as usize)
+            .saturating_mul(self.channels())
     }
 }
 

@@ -27,17 +27,30 @@
 //! - Per frame nothing allocates: the caller owns the output buffer ([`ImageMut`]).
 //!
 //! This module does no I/O and spawns no threads.
+//!
+//! # Layout of the module (dependencies point down)
+//! - `kernels`: [`Interp`] and [`Remapper`], the dispatch over every plan;
+//! - `area`: [`AreaPlan`] (and its bilinear base, a [`FixedPlan`]);
+//! - `point`: [`NearestPlan`], [`BilinearF32Plan`], [`FixedPlan`];
+//! - `layout`, `lut`, `image`: [`InputLayout`], [`Lut`], the image types and [`PixelKind`],
+//!   which [`frame`](crate::frame)'s decoders also produce (one pixel-kind type for the
+//!   crate: it lives here, in the maths layer that has no dependencies, and `frame`
+//!   depends on it).
 
 mod area;
 mod image;
 mod kernels;
+mod layout;
 mod lut;
+mod point;
 pub mod reference;
 
 pub use area::{AreaBuilder, AreaPlan};
 pub use image::{Image, ImageMut, ImageRef, PixelKind};
-pub use kernels::{BilinearF32Plan, FixedPlan, InputLayout, Interp, NearestPlan, Remapper};
+pub use kernels::{Interp, Remapper};
+pub use layout::InputLayout;
 pub use lut::{Lut, LutPrecision};
+pub use point::{BilinearF32Plan, FixedPlan, NearestPlan, Walk};
 
 /// Largest image side accepted (input or output), pixels.
 pub const MAX_SIDE: usize = 1 << 16;
