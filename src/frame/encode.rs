@@ -1,11 +1,13 @@
 //! Making frames in any supported format from an RGB image: the sample recordings, the
-//! decoders' test vectors and (later) the simulator all use this, so one conversion serves
-//! them all.
+//! decoders' test vectors and the simulator all use this, so one conversion serves them
+//! all. [`encode_jpeg`] is the crate's one JPEG encoder (the MJPEG frames here and the
+//! simulator's `Mjpeg` effect).
 //!
 //! RGB → YUV is BT.601 limited range (the inverse of the decoders' conversion, up to
 //! rounding); 4:2:2 and 4:2:0 chroma is the mean of the pixels that share it.
 
 use super::{FourCc, FrameFormat, PixelFormat};
+use crate::remap::PixelKind;
 use thiserror::Error;
 
 /// Why a frame could not be made.
@@ -32,6 +34,50 @@ pub enum EncodeError {
     /// The JPEG encoder failed.
     #[error("JPEG encoding failed: {0}")]
     Jpeg(String),
+    /// A JPEG quality outside 1..=100.
+    #[error("JPEG quality {quality} is out of range: give 1..=100")]
+    Quality {
+        /// The quality asked for.
+        quality: u8,
+    },
+}
+
+/// Encode a tightly packed Gray8 or Rgb8 image (`width × height × channels` bytes) as one
+/// baseline JPEG of `quality` (1..=100); Rgb8 with 4:2:2 chroma, as UVC cameras send.
+pub fn encode_jpeg(
+    pixels: &[u8],
+    width: u32,
+    height: u32,
+    kind: PixelKind,
+    quality: u8,
+) -> Result<Vec<u8>, EncodeError> {
+    let fourcc = FourCc::MJPEG;
+    let bad = |reason| EncodeError::BadSize {
+        fourcc,
+        width,
+        height,
+        reason,
+    };
+    if !(1..=100).contains(&quality) {
+        return Err(EncodeError::Quality { quality });
+    }
+    if width == 0 || height == 0 || pixels.len() != kind.len(width, height) {
+        return Err(bad("pixel buffer is not width × height × channels bytes"));
+    }
+    let w16 = u16::try_from(width).map_err(|_| bad("JPEG is at most 65535 pixels wide"))?;
+    let h16 = u16::try_from(height).map_err(|_| bad("JPEG is at most 65535 pixels high"))?;
+    let mut out = Vec::new();
+    let mut enc = jpeg_encoder::Encoder::new(&mut out, quality);
+    let color = match kind {
+        PixelKind::Gray8 => jpeg_encoder::ColorType::Luma,
+        PixelKind::Rgb8 => {
+            enc.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_2);
+            jpeg_encoder::ColorType::Rgb
+        }
+    };
+    enc.encode(pixels, w16, h16, color)
+        .map_err(|e| EncodeError::Jpeg(e.to_string()))?;
+    Ok(out)
 }
 
 fn rgb_to_yuv(p: &[u8]) -> (i32, i32, i32) {
@@ -129,16 +175,7 @@ pub fn encode_rgb8(
                 out.extend_from_slice(&[p[2], p[1], p[0]]);
             }
         }
-        PixelFormat::Mjpeg => {
-            let (w16, h16) = (
-                u16::try_from(width).map_err(|_| bad("JPEG is at most 65535 pixels wide"))?,
-                u16::try_from(height).map_err(|_| bad("JPEG is at most 65535 pixels high"))?,
-            );
-            let mut enc = jpeg_encoder::Encoder::new(&mut out, 90);
-            enc.set_sampling_factor(jpeg_encoder::SamplingFactor::R_4_2_2);
-            enc.encode(rgb, w16, h16, jpeg_encoder::ColorType::Rgb)
-                .map_err(|e| EncodeError::Jpeg(e.to_string()))?;
-        }
+        PixelFormat::Mjpeg => out = encode_jpeg(rgb, width, height, PixelKind::Rgb8, 90)?,
     }
     Ok((format, out))
 }
@@ -187,5 +224,19 @@ mod tests {
         assert!(encode_rgb8(&[0; 8], 3, 1, FourCc::RGB24).is_err());
         assert!(encode_rgb8(&[0; 12], 2, 2, FourCc(*b"ABCD")).is_err());
         assert!(encode_rgb8(&[], 0, 0, FourCc::GREY).is_err());
+        assert!(encode_jpeg(&[0; 4], 2, 2, PixelKind::Gray8, 0).is_err());
+        assert!(encode_jpeg(&[0; 4], 2, 2, PixelKind::Rgb8, 90).is_err());
+    }
+
+    #[test]
+    fn jpeg_of_either_kind_decodes_to_its_size() {
+        for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
+            let px = vec![128u8; kind.len(16, 8)];
+            let jpeg = encode_jpeg(&px, 16, 8, kind, 75).unwrap();
+            let format = FrameFormat::packed(FourCc::MJPEG, 16, 8);
+            let mut out = vec![0u8; kind.len(16, 8)];
+            crate::frame::decode_into(&format, &jpeg, kind, &mut out).unwrap();
+            assert!(out.iter().all(|&v| v.abs_diff(128) <= 2), "{kind}: {out:?}");
+        }
     }
 }

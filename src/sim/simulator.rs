@@ -326,11 +326,9 @@ pub fn gaussian_blur(img: &mut [f32], w: usize, h: usize, sigma: f64) {
     }
 }
 
+/// The crate's one JPEG encoder ([`crate::frame::encode::encode_jpeg`]), on a grey frame.
 fn encode_jpeg(gray: &[u8], w: u32, h: u32, quality: u8) -> Option<Vec<u8>> {
-    let mut out = Vec::new();
-    let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality);
-    enc.encode(gray, w, h, image::ExtendedColorType::L8).ok()?;
-    Some(out)
+    crate::frame::encode::encode_jpeg(gray, w, h, crate::remap::PixelKind::Gray8, quality).ok()
 }
 
 /// Sub-pixel position of a checkerboard corner near `guess`, by the gradient-orthogonality
