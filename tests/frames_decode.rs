@@ -5,10 +5,10 @@
 
 use fovea::frame::decode::yuv_to_rgb;
 use fovea::frame::encode::{encode_rgb8, test_pattern};
-use fovea::frame::{decode_into, DecodeError, FourCc, FrameFormat, OutputFormat, PixelFormat};
+use fovea::frame::{decode_into, DecodeError, FourCc, FrameFormat, PixelFormat, PixelKind};
 use proptest::prelude::*;
 
-fn decode(format: &FrameFormat, src: &[u8], out: OutputFormat) -> Result<Vec<u8>, DecodeError> {
+fn decode(format: &FrameFormat, src: &[u8], out: PixelKind) -> Result<Vec<u8>, DecodeError> {
     let mut dst = vec![0u8; out.len(format.width, format.height)];
     decode_into(format, src, out, &mut dst).map(|()| dst)
 }
@@ -30,10 +30,10 @@ fn yuyv_and_uyvy_exact_vectors() {
     ];
     let f = FrameFormat::packed(FourCc::YUYV, 8, 1);
     assert_eq!(
-        decode(&f, &yuyv, OutputFormat::Gray8).unwrap(),
+        decode(&f, &yuyv, PixelKind::Gray8).unwrap(),
         [235, 235, 16, 16, 81, 81, 41, 41]
     );
-    let rgb = decode(&f, &yuyv, OutputFormat::Rgb8).unwrap();
+    let rgb = decode(&f, &yuyv, PixelKind::Rgb8).unwrap();
     assert_eq!(&rgb[0..6], &[255; 6]);
     assert_eq!(&rgb[6..12], &[0; 6]);
     assert_eq!(&rgb[12..15], &yuv_to_rgb(81, 90, 240));
@@ -48,37 +48,37 @@ fn yuyv_and_uyvy_exact_vectors() {
         m.swap(2, 3);
     }
     let fu = FrameFormat::packed(FourCc::UYVY, 8, 1);
-    assert_eq!(decode(&fu, &uyvy, OutputFormat::Rgb8).unwrap(), rgb);
+    assert_eq!(decode(&fu, &uyvy, PixelKind::Rgb8).unwrap(), rgb);
 }
 
 #[test]
 fn grey_y16_rgb_bgr_exact_vectors() {
     let f = FrameFormat::packed(FourCc::GREY, 3, 1);
     assert_eq!(
-        decode(&f, &[0, 100, 255], OutputFormat::Gray8).unwrap(),
+        decode(&f, &[0, 100, 255], PixelKind::Gray8).unwrap(),
         [0, 100, 255]
     );
     assert_eq!(
-        decode(&f, &[0, 100, 255], OutputFormat::Rgb8).unwrap(),
+        decode(&f, &[0, 100, 255], PixelKind::Rgb8).unwrap(),
         [0, 0, 0, 100, 100, 100, 255, 255, 255]
     );
     let f = FrameFormat::packed(FourCc::Y16, 2, 1);
     // Little-endian 0x12FF and 0xAB00: the high byte survives.
     assert_eq!(
-        decode(&f, &[0xFF, 0x12, 0x00, 0xAB], OutputFormat::Gray8).unwrap(),
+        decode(&f, &[0xFF, 0x12, 0x00, 0xAB], PixelKind::Gray8).unwrap(),
         [0x12, 0xAB]
     );
     let f = FrameFormat::packed(FourCc::RGB24, 2, 1);
     let px = [255, 0, 0, 0, 0, 255];
-    assert_eq!(decode(&f, &px, OutputFormat::Rgb8).unwrap(), px);
+    assert_eq!(decode(&f, &px, PixelKind::Rgb8).unwrap(), px);
     // 0.299 × 255 = 76.2, 0.114 × 255 = 29.1 (OpenCV gives 76 and 29).
-    assert_eq!(decode(&f, &px, OutputFormat::Gray8).unwrap(), [76, 29]);
+    assert_eq!(decode(&f, &px, PixelKind::Gray8).unwrap(), [76, 29]);
     let f = FrameFormat::packed(FourCc::BGR24, 2, 1);
     assert_eq!(
-        decode(&f, &px, OutputFormat::Rgb8).unwrap(),
+        decode(&f, &px, PixelKind::Rgb8).unwrap(),
         [0, 0, 255, 255, 0, 0]
     );
-    assert_eq!(decode(&f, &px, OutputFormat::Gray8).unwrap(), [29, 76]);
+    assert_eq!(decode(&f, &px, PixelKind::Gray8).unwrap(), [29, 76]);
 }
 
 #[test]
@@ -87,10 +87,10 @@ fn nv12_exact_vector() {
     let f = FrameFormat::packed(FourCc::NV12, 2, 2);
     let src = [16, 235, 126, 81, 90, 240];
     assert_eq!(
-        decode(&f, &src, OutputFormat::Gray8).unwrap(),
+        decode(&f, &src, PixelKind::Gray8).unwrap(),
         [16, 235, 126, 81]
     );
-    let rgb = decode(&f, &src, OutputFormat::Rgb8).unwrap();
+    let rgb = decode(&f, &src, PixelKind::Rgb8).unwrap();
     assert_eq!(&rgb[9..12], &yuv_to_rgb(81, 90, 240));
     assert_eq!(&rgb[0..3], &yuv_to_rgb(16, 90, 240));
 }
@@ -102,7 +102,7 @@ fn every_format_round_trips_the_test_pattern() {
     let gray_ref = decode(
         &FrameFormat::packed(FourCc::RGB24, w, h),
         &rgb,
-        OutputFormat::Gray8,
+        PixelKind::Gray8,
     )
     .unwrap();
     for pixel in PixelFormat::ALL {
@@ -110,8 +110,8 @@ fn every_format_round_trips_the_test_pattern() {
         if let Some(len) = format.frame_len() {
             assert_eq!(bytes.len(), len, "{pixel}");
         }
-        let got_rgb = decode(&format, &bytes, OutputFormat::Rgb8).unwrap();
-        let got_gray = decode(&format, &bytes, OutputFormat::Gray8).unwrap();
+        let got_rgb = decode(&format, &bytes, PixelKind::Rgb8).unwrap();
+        let got_gray = decode(&format, &bytes, PixelKind::Gray8).unwrap();
         // Chroma subsampling and JPEG are lossy at colour edges; limited range rounds.
         let (tol_rgb, tol_gray) = match pixel {
             PixelFormat::Rgb24 | PixelFormat::Bgr24 => (0, 0),
@@ -146,7 +146,7 @@ fn yuv_gray_is_the_luma_plane() {
     let rgb = test_pattern(32, 16, 1);
     for fourcc in [FourCc::YUYV, FourCc::UYVY, FourCc::NV12] {
         let (format, bytes) = encode_rgb8(&rgb, 32, 16, fourcc).unwrap();
-        let gray = decode(&format, &bytes, OutputFormat::Gray8).unwrap();
+        let gray = decode(&format, &bytes, PixelKind::Gray8).unwrap();
         let (nv, _) = encode_rgb8(&rgb, 32, 16, FourCc::NV12).unwrap();
         let (_, nv_bytes) = encode_rgb8(&rgb, 32, 16, FourCc::NV12).unwrap();
         assert_eq!(nv.width, 32);
@@ -159,7 +159,7 @@ fn padded_stride_is_honoured() {
     let rgb = test_pattern(16, 4, 2);
     for pixel in PixelFormat::ALL.into_iter().filter(|p| !p.is_compressed()) {
         let (packed, bytes) = encode_rgb8(&rgb, 16, 4, pixel.fourcc()).unwrap();
-        let expect = decode(&packed, &bytes, OutputFormat::Rgb8).unwrap();
+        let expect = decode(&packed, &bytes, PixelKind::Rgb8).unwrap();
         let pad = 13;
         let stride = packed.stride as usize + pad;
         let rows = bytes.len() / packed.stride as usize;
@@ -174,14 +174,14 @@ fn padded_stride_is_honoured() {
             ..packed
         };
         assert_eq!(
-            decode(&format, &padded, OutputFormat::Rgb8).unwrap(),
+            decode(&format, &padded, PixelKind::Rgb8).unwrap(),
             expect,
             "{pixel}"
         );
         // The last row's padding may be missing.
         padded.truncate(padded.len() - pad);
         assert_eq!(
-            decode(&format, &padded, OutputFormat::Rgb8).unwrap(),
+            decode(&format, &padded, PixelKind::Rgb8).unwrap(),
             expect,
             "{pixel}"
         );
@@ -194,7 +194,7 @@ fn short_frames_are_typed_errors() {
     for pixel in PixelFormat::ALL.into_iter().filter(|p| !p.is_compressed()) {
         let (format, bytes) = encode_rgb8(&rgb, 16, 8, pixel.fourcc()).unwrap();
         for cut in [0, 1, bytes.len() / 2, bytes.len() - 1] {
-            for out in [OutputFormat::Gray8, OutputFormat::Rgb8] {
+            for out in [PixelKind::Gray8, PixelKind::Rgb8] {
                 match decode(&format, &bytes[..cut], out) {
                     Err(DecodeError::Short { expected, got, .. }) => {
                         assert_eq!(expected, bytes.len());
@@ -217,33 +217,33 @@ fn bad_formats_and_buffers_are_typed_errors() {
         stride: 7,
     };
     assert!(matches!(
-        decode(&f, &bytes, OutputFormat::Rgb8),
+        decode(&f, &bytes, PixelKind::Rgb8),
         Err(DecodeError::BadFormat { .. })
     ));
     let f = FrameFormat::packed(FourCc::YUYV, 3, 2);
     assert!(matches!(
-        decode(&f, &bytes, OutputFormat::Rgb8),
+        decode(&f, &bytes, PixelKind::Rgb8),
         Err(DecodeError::BadFormat { .. })
     ));
     let f = FrameFormat::packed(FourCc::NV12, 4, 3);
     assert!(matches!(
-        decode(&f, &bytes, OutputFormat::Rgb8),
+        decode(&f, &bytes, PixelKind::Rgb8),
         Err(DecodeError::BadFormat { .. })
     ));
     let f = FrameFormat::packed(FourCc::GREY, 0, 2);
     assert!(matches!(
-        decode(&f, &bytes, OutputFormat::Rgb8),
+        decode(&f, &bytes, PixelKind::Rgb8),
         Err(DecodeError::BadFormat { .. })
     ));
     let f = FrameFormat::packed(FourCc(*b"H264"), 4, 2);
     assert!(matches!(
-        decode(&f, &bytes, OutputFormat::Rgb8),
+        decode(&f, &bytes, PixelKind::Rgb8),
         Err(DecodeError::Unsupported { .. })
     ));
     let f = FrameFormat::packed(FourCc::GREY, 4, 2);
     let mut small = [0u8; 7];
     assert_eq!(
-        decode_into(&f, &bytes, OutputFormat::Gray8, &mut small),
+        decode_into(&f, &bytes, PixelKind::Gray8, &mut small),
         Err(DecodeError::OutputTooSmall {
             expected: 8,
             got: 7
@@ -259,7 +259,7 @@ fn bad_formats_and_buffers_are_typed_errors() {
                 stride: u32::MAX,
             };
             let mut out = vec![0u8; 64];
-            assert!(decode_into(&f, &bytes, OutputFormat::Gray8, &mut out).is_err());
+            assert!(decode_into(&f, &bytes, PixelKind::Gray8, &mut out).is_err());
         }
     }
     // Output big enough, input sizes overflow: only the input check can catch it.
@@ -270,7 +270,7 @@ fn bad_formats_and_buffers_are_typed_errors() {
         stride: u32::MAX,
     };
     let mut out = vec![0u8; 8];
-    assert!(decode_into(&f, &bytes, OutputFormat::Gray8, &mut out).is_err());
+    assert!(decode_into(&f, &bytes, PixelKind::Gray8, &mut out).is_err());
 }
 
 fn jpeg(w: u32, h: u32) -> (FrameFormat, Vec<u8>, Vec<u8>) {
@@ -302,19 +302,16 @@ fn strip_dht(jpeg: &[u8]) -> Vec<u8> {
 #[test]
 fn mjpeg_decodes_with_and_without_huffman_tables() {
     let (format, bytes, rgb) = jpeg(64, 32);
-    let with = decode(&format, &bytes, OutputFormat::Rgb8).unwrap();
+    let with = decode(&format, &bytes, PixelKind::Rgb8).unwrap();
     assert!(max_diff(&with, &rgb) < 120);
     let stripped = strip_dht(&bytes);
     assert!(stripped.len() < bytes.len());
-    assert_eq!(
-        decode(&format, &stripped, OutputFormat::Rgb8).unwrap(),
-        with
-    );
+    assert_eq!(decode(&format, &stripped, PixelKind::Rgb8).unwrap(), with);
     // Zero padding after the end-of-image marker (fixed-size buffers) is fine.
     let mut padded = bytes.clone();
     padded.extend_from_slice(&[0; 100]);
-    assert_eq!(decode(&format, &padded, OutputFormat::Rgb8).unwrap(), with);
-    let gray = decode(&format, &bytes, OutputFormat::Gray8).unwrap();
+    assert_eq!(decode(&format, &padded, PixelKind::Rgb8).unwrap(), with);
+    let gray = decode(&format, &bytes, PixelKind::Gray8).unwrap();
     assert_eq!(gray.len(), 64 * 32);
 }
 
@@ -322,7 +319,7 @@ fn mjpeg_decodes_with_and_without_huffman_tables() {
 fn truncated_mjpeg_is_an_error_at_every_length() {
     let (format, bytes, _) = jpeg(32, 16);
     for cut in 0..bytes.len() {
-        for out in [OutputFormat::Gray8, OutputFormat::Rgb8] {
+        for out in [PixelKind::Gray8, PixelKind::Rgb8] {
             assert!(
                 matches!(
                     decode(&format, &bytes[..cut], out),
@@ -342,14 +339,14 @@ fn mjpeg_of_the_wrong_size_is_an_error() {
         width: 16,
         ..format
     };
-    assert!(decode(&wrong, &bytes, OutputFormat::Rgb8).is_err());
+    assert!(decode(&wrong, &bytes, PixelKind::Rgb8).is_err());
     let wrong = FrameFormat {
         width: 64,
         height: 32,
         ..format
     };
     assert!(matches!(
-        decode(&wrong, &bytes, OutputFormat::Rgb8),
+        decode(&wrong, &bytes, PixelKind::Rgb8),
         Err(DecodeError::JpegSize {
             got_width: 32,
             got_height: 16,
@@ -371,13 +368,13 @@ fn garbage_mjpeg_is_an_error() {
                 state as u8
             })
             .collect();
-        assert!(decode(&f, &g, OutputFormat::Rgb8).is_err(), "{len}");
+        assert!(decode(&f, &g, PixelKind::Rgb8).is_err(), "{len}");
         // Garbage with valid start / end markers.
         if len >= 4 {
             g[..2].copy_from_slice(&[0xFF, 0xD8]);
             g[len - 2..].copy_from_slice(&[0xFF, 0xD9]);
             assert!(
-                decode(&f, &g, OutputFormat::Rgb8).is_err(),
+                decode(&f, &g, PixelKind::Rgb8).is_err(),
                 "{len} with markers"
             );
         }
@@ -388,7 +385,7 @@ fn garbage_mjpeg_is_an_error() {
     for b in &mut bytes[n / 2..n - 2] {
         *b = b.wrapping_mul(31).wrapping_add(7);
     }
-    let _ = decode(&format, &bytes, OutputFormat::Rgb8); // an error or noise, never a panic
+    let _ = decode(&format, &bytes, PixelKind::Rgb8); // an error or noise, never a panic
 }
 
 proptest! {
@@ -404,8 +401,71 @@ proptest! {
         let fourcc = PixelFormat::ALL[which].fourcc();
         let mut format = FrameFormat::packed(fourcc, width, height);
         format.stride += extra;
-        let out = if rgb { OutputFormat::Rgb8 } else { OutputFormat::Gray8 };
+        let out = if rgb { PixelKind::Rgb8 } else { PixelKind::Gray8 };
         let mut dst = vec![0u8; out.len(width, height)];
         let _ = decode_into(&format, &bytes, out, &mut dst);
     }
+}
+
+#[test]
+fn oversized_images_are_refused_before_anything_is_allocated() {
+    use fovea::frame::decode::{jpeg_size, output_len, MAX_PIXELS, MAX_SIDE};
+    // The size check callers make before allocating the output.
+    let grey = |width, height| FrameFormat::packed(FourCc::GREY, width, height);
+    assert_eq!(
+        output_len(&grey(640, 480), PixelKind::Rgb8),
+        Ok(640 * 480 * 3)
+    );
+    assert_eq!(
+        output_len(&grey(MAX_SIDE, 4096), PixelKind::Gray8),
+        Ok(MAX_SIDE as usize * 4096)
+    );
+    for (w, h) in [
+        (MAX_SIDE + 1, 1),
+        (1, MAX_SIDE + 1),
+        (1 << 31, 1),
+        (40_000, 40_000),
+    ] {
+        let e = output_len(&grey(w, h), PixelKind::Rgb8).unwrap_err();
+        assert!(matches!(e, DecodeError::TooLarge { .. }), "{w}x{h}: {e}");
+        assert!(e.to_string().contains(&format!("{w}x{h}")), "{e}");
+    }
+    assert!(u64::from(MAX_SIDE) * u64::from(MAX_SIDE) > MAX_PIXELS);
+    assert!(matches!(
+        output_len(&grey(MAX_SIDE, MAX_SIDE), PixelKind::Gray8),
+        Err(DecodeError::TooLarge { .. })
+    ));
+    // The decoders say "too large", not "your buffer is too small" (which would have the
+    // caller allocate 4.8 GB for a 40000x40000 Rgb8 frame and try again).
+    let mut small = [0u8; 16];
+    for fourcc in [FourCc::GREY, FourCc::YUYV, FourCc::MJPEG] {
+        let f = FrameFormat::packed(fourcc, 40_000, 40_000);
+        assert!(
+            matches!(
+                decode_into(&f, &[0; 64], PixelKind::Rgb8, &mut small),
+                Err(DecodeError::TooLarge { .. })
+            ),
+            "{fourcc}"
+        );
+    }
+    // An MJPEG frame whose header claims another size is refused from its header, before
+    // the JPEG decoder sizes anything from it.
+    let (format, bytes, _) = jpeg(32, 16);
+    assert_eq!(jpeg_size(&bytes), Some((32, 16)));
+    let mut huge = bytes.clone();
+    let sof = (2..huge.len() - 1)
+        .find(|&i| huge[i] == 0xFF && huge[i + 1] == 0xC0)
+        .unwrap();
+    huge[sof + 5..sof + 9].copy_from_slice(&[0xFF, 0xFF, 0xFF, 0xFF]);
+    assert_eq!(jpeg_size(&huge), Some((65535, 65535)));
+    assert!(matches!(
+        decode(&format, &huge, PixelKind::Rgb8),
+        Err(DecodeError::JpegSize {
+            got_width: 65535,
+            got_height: 65535,
+            ..
+        })
+    ));
+    assert_eq!(jpeg_size(&[0xFF, 0xD8, 0xFF]), None);
+    assert_eq!(jpeg_size(b"not a jpeg"), None);
 }
