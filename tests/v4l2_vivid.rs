@@ -12,11 +12,13 @@
 //! `scripts/setup-system.sh`'s packages); CI never sets it.
 #![cfg(all(feature = "v4l2", target_os = "linux"))]
 
-use fovea::frame::decode::{decode_into, OutputFormat};
+use fovea::frame::decode::decode_into;
+use fovea::frame::PixelKind;
 use fovea::frame::{FourCc, Frame, FramePool};
 use fovea::record::{Recorder, RecorderOptions};
 use fovea::source::replay::{Pacing, ReplayOptions, ReplaySource};
-use fovea::source::v4l2::{CaptureConfig, DeviceRef, V4l2Source};
+use fovea::source::v4l2::{DeviceRef, V4l2Source};
+use fovea::source::CaptureConfig;
 use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -203,8 +205,8 @@ fn capture(src: &mut V4l2Source, n: usize) -> (Vec<Frame>, SourceStats, StreamIn
 
 fn rgb(info: &StreamInfo, frame: &Frame) -> Vec<u8> {
     let f = &info.format;
-    let mut out = vec![0u8; OutputFormat::Rgb8.len(f.width, f.height)];
-    decode_into(f, frame.bytes(), OutputFormat::Rgb8, &mut out)
+    let mut out = vec![0u8; PixelKind::Rgb8.len(f.width, f.height)];
+    decode_into(f, frame.bytes(), PixelKind::Rgb8, &mut out)
         .unwrap_or_else(|e| panic!("decoding {}: {e}", f.fourcc));
     out
 }

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result};
 use clap::Args;
 use fovea::frame::FourCc;
-use fovea::source::v4l2::CaptureConfig;
+use fovea::source::CaptureConfig;
 use std::path::PathBuf;
 
 /// Camera settings (they apply to V4L2 sources; other sources ignore them).

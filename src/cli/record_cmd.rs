@@ -4,7 +4,7 @@ use super::camera_args::CameraArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use fovea::record::{record_from, Compression, Limit, RecorderOptions, RunEnd};
-use fovea::source::v4l2::CaptureConfig;
+use fovea::source::CaptureConfig;
 use fovea::source::{self, OpenOptions, SourceSpec};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -65,7 +65,7 @@ pub fn run(args: RecordArgs) -> Result<()> {
     };
     let cfg = capture_config(&args)?;
     let options = OpenOptions {
-        v4l2: cfg.clone(),
+        capture: cfg.clone(),
         ..OpenOptions::default()
     };
     let mut src =

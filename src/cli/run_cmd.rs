@@ -112,7 +112,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     let calibration = Calibration::load(&calib_path)?;
     let views = load_config(args.views.as_deref())?;
     let mut options = OpenOptions {
-        v4l2: args.camera.capture_config()?,
+        capture: args.camera.capture_config()?,
         ..OpenOptions::default()
     };
     let (replay_pacing, sim_pacing) = match args.pace {

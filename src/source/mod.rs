@@ -18,7 +18,7 @@
 //!
 //! # Example: record a test pattern, replay it, decode it
 //! ```
-//! use fovea::frame::{Decoder, FramePool, OutputFormat};
+//! use fovea::frame::{Decoder, FramePool, PixelKind};
 //! use fovea::record::{Recorder, RecorderOptions};
 //! use fovea::source::replay::{ReplayOptions, ReplaySource};
 //! use fovea::source::{open, FrameSource, OpenOptions, SourceSpec};
@@ -37,15 +37,18 @@
 //! let mut replay = ReplaySource::open(&path, ReplayOptions::default())?;
 //! assert_eq!(replay.stream().format, camera.stream().format);
 //! let frame = replay.next_frame(&pool, Duration::from_millis(100))?;
-//! let mut rgb = vec![0u8; OutputFormat::Rgb8.len(frame.format.width, frame.format.height)];
-//! Decoder::new().decode_into(&frame.format, frame.bytes(), OutputFormat::Rgb8, &mut rgb)?;
+//! let mut rgb = vec![0u8; PixelKind::Rgb8.len(frame.format.width, frame.format.height)];
+//! Decoder::new().decode_into(&frame.format, frame.bytes(), PixelKind::Rgb8, &mut rgb)?;
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod capture;
 pub mod pattern;
 pub mod replay;
 pub mod sim;
 pub mod v4l2;
+
+pub use capture::{CaptureConfig, MAX_BUFFERS, MIN_BUFFERS};
 
 use crate::frame::{Frame, FrameFormat, FramePool};
 use crate::record::RecordError;
@@ -202,6 +205,18 @@ pub enum SourceError {
         /// What it cannot do, and what it can.
         reason: String,
     },
+    /// A capture setting outside its range (see [`CaptureConfig`]); no device was touched.
+    #[error("{device}: capture setting {field} = {value}: expected {expected}")]
+    Config {
+        /// Device path (or source name) the setting was for.
+        device: String,
+        /// The setting (`buffers`, `width`, …).
+        field: &'static str,
+        /// The value given.
+        value: String,
+        /// Its valid range.
+        expected: String,
+    },
     /// A control from the configuration could not be applied.
     #[error("{device}: control '{control}': {reason}")]
     Control {
@@ -260,7 +275,9 @@ impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
     }
 }
 
-/// Which source to open: `v4l2:/dev/video0`, `v4l2:0` (index), `replay:FILE.mcap`.
+/// Which source to open: `v4l2:/dev/video0`, `v4l2:0` (index), `replay:FILE.mcap`,
+/// `sim:SCENE.ron`, `pattern:YUYV:320x240@30`. In config files (serde) a source is the
+/// same string, e.g. `source: "v4l2:/dev/video0"` in RON.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SourceSpec {
     /// A V4L2 capture device.
@@ -309,12 +326,25 @@ impl fmt::Display for SourceSpec {
     }
 }
 
+impl Serialize for SourceSpec {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
+impl<'de> Deserialize<'de> for SourceSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        s.parse().map_err(serde::de::Error::custom)
+    }
+}
+
 /// How to open a source from a [`SourceSpec`] (the pipeline reopens with the same options
 /// after a disconnect).
 #[derive(Debug, Clone, Default)]
 pub struct OpenOptions {
-    /// V4L2 capture settings.
-    pub v4l2: v4l2::CaptureConfig,
+    /// Camera capture settings (V4L2 today; any camera stack reads the same).
+    pub capture: CaptureConfig,
     /// Replay settings.
     pub replay: replay::ReplayOptions,
     /// Simulated-scene settings.
@@ -324,7 +354,7 @@ pub struct OpenOptions {
 /// Open the source `spec` names.
 pub fn open(spec: &SourceSpec, options: &OpenOptions) -> Result<Box<dyn FrameSource>, SourceError> {
     match spec {
-        SourceSpec::V4l2(dev) => v4l2::open(dev, &options.v4l2),
+        SourceSpec::V4l2(dev) => v4l2::open(dev, &options.capture),
         SourceSpec::Replay(path) => Ok(Box::new(replay::ReplaySource::open(
             path,
             options.replay.clone(),
@@ -364,4 +394,31 @@ pub(crate) fn stream_metadata(info: &StreamInfo) -> BTreeMap<String, String> {
         "arrival at fovea, ns since the Unix epoch".to_string(),
     );
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn source_specs_in_config_files_are_their_command_line_strings() {
+        #[derive(Debug, Deserialize, Serialize, PartialEq)]
+        struct Config {
+            sources: Vec<SourceSpec>,
+        }
+        let text = r#"(sources: ["v4l2:/dev/video2", "v4l2:0", "replay:a.mcap",
+            "sim:scene.ron", "pattern:YUYV:64x48@30"])"#;
+        let c: Config = ron::from_str(text).unwrap();
+        assert_eq!(
+            c.sources[0],
+            SourceSpec::V4l2(v4l2::DeviceRef::Path("/dev/video2".into()))
+        );
+        assert_eq!(c.sources[1], SourceSpec::V4l2(v4l2::DeviceRef::Index(0)));
+        assert_eq!(c.sources[2], SourceSpec::Replay("a.mcap".into()));
+        assert!(matches!(c.sources[4], SourceSpec::Pattern(_)));
+        let back: Config = ron::from_str(&ron::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let e = ron::from_str::<Config>(r#"(sources: ["usb:3"])"#).unwrap_err();
+        assert!(e.to_string().contains("unknown kind 'usb'"), "{e}");
+    }
 }

@@ -1,4 +1,5 @@
-//! V4L2 capture: open a device by path or index, negotiate format, size and frame rate,
+//! V4L2 capture: open a device by path or index, negotiate format, size and frame rate
+//! (with none configured: the largest size at ≥ [`DEFAULT_MIN_FPS`], see [`negotiate`]),
 //! apply controls by name with the driver's ranges checked, and stream through mmap
 //! buffers with a dequeue timeout.
 //!
@@ -22,6 +23,7 @@ mod device;
 #[cfg(feature = "v4l2")]
 pub use device::{list_devices, V4l2Source};
 
+pub use super::CaptureConfig;
 use super::{FrameInterval, FrameSource, SourceError, SourceStats, StreamInfo};
 use crate::frame::{
     monotonic_now_ns, unix_now_ns, FourCc, Frame, FrameFormat, FramePool, PixelFormat,
@@ -57,50 +59,6 @@ impl fmt::Display for DeviceRef {
         match self {
             DeviceRef::Index(i) => write!(f, "{i}"),
             DeviceRef::Path(p) => write!(f, "{}", p.display()),
-        }
-    }
-}
-
-/// What to ask the camera for (RON, in the daemon's config). Every field is optional: the
-/// default is the driver's largest size in the cheapest-to-decode format it offers, at its
-/// current frame rate.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct CaptureConfig {
-    /// Stream name (recording topic stem).
-    pub name: String,
-    /// Pixel format, e.g. "YUYV", "MJPG".
-    pub format: Option<FourCc>,
-    /// Width, pixels.
-    pub width: Option<u32>,
-    /// Height, pixels.
-    pub height: Option<u32>,
-    /// Frames per second.
-    pub fps: Option<u32>,
-    /// mmap buffers to queue (2…32).
-    pub buffers: u32,
-    /// Controls by name (`exposure`, `auto_exposure`, `gain`, `white_balance`,
-    /// `auto_white_balance`, or any driver control in v4l2-ctl's spelling, e.g.
-    /// `exposure_time_absolute`) → value.
-    pub controls: BTreeMap<String, i64>,
-    /// No frame for this long while streaming means the camera is gone.
-    pub disconnect_after_ms: u64,
-    /// Calibration file for this camera (recorded as metadata).
-    pub calibration: Option<String>,
-}
-
-impl Default for CaptureConfig {
-    fn default() -> CaptureConfig {
-        CaptureConfig {
-            name: "cam0".into(),
-            format: None,
-            width: None,
-            height: None,
-            fps: None,
-            buffers: 4,
-            controls: BTreeMap::new(),
-            disconnect_after_ms: 2000,
-            calibration: None,
         }
     }
 }
@@ -338,6 +296,8 @@ pub struct Negotiated {
     pub interval: Option<FrameInterval>,
     /// Every way the result differs from the request (each also logged as a warning).
     pub adjustments: Vec<String>,
+    /// With no size configured: what fovea chose and why (also logged).
+    pub chosen: Option<String>,
 }
 
 fn io_err(device: &str, op: &str) -> impl FnOnce(std::io::Error) -> SourceError {
@@ -403,18 +363,14 @@ pub fn negotiate(dev: &mut dyn Device, cfg: &CaptureConfig) -> Result<Negotiated
                 ),
             })?,
     };
-    let (width, height) = match (cfg.width, cfg.height) {
-        (Some(w), Some(h)) => (w, h),
+    let (width, height, default_mode) = match (cfg.width, cfg.height) {
+        (Some(w), Some(h)) => (w, h, None),
         (w, h) => {
             let sizes = dev
                 .sizes(fourcc)
                 .map_err(io_err(&path, "VIDIOC_ENUM_FRAMESIZES"))?;
-            let (lw, lh) = sizes
-                .iter()
-                .map(SizeRange::largest)
-                .max_by_key(|(w, h)| u64::from(*w) * u64::from(*h))
-                .unwrap_or((640, 480));
-            (w.unwrap_or(lw), h.unwrap_or(lh))
+            let mode = default_mode(dev, fourcc, &sizes, w, h, cfg.fps);
+            (mode.width, mode.height, Some(mode))
         }
     };
     let want = FrameFormat::packed(fourcc, width, height);
@@ -469,8 +425,28 @@ pub fn negotiate(dev: &mut dyn Device, cfg: &CaptureConfig) -> Result<Negotiated
             }
             Some(got_i)
         }
-        _ => dev.interval().map_err(io_err(&path, "VIDIOC_G_PARM"))?,
+        _ => match default_mode.as_ref().and_then(|m| m.interval) {
+            Some(want_i) => {
+                let got_i = dev
+                    .set_interval(want_i)
+                    .map_err(io_err(&path, "VIDIOC_S_PARM"))?;
+                if (got_i.fps() - want_i.fps()).abs() > 0.01 * want_i.fps() {
+                    adjustments.push(format!(
+                        "asked for {:.3} fps, driver chose {:.3} fps",
+                        want_i.fps(),
+                        got_i.fps()
+                    ));
+                }
+                Some(got_i)
+            }
+            None => dev.interval().map_err(io_err(&path, "VIDIOC_G_PARM"))?,
+        },
     };
+    let chosen = default_mode.map(|m| m.reason);
+    if let Some(c) = &chosen {
+        // Said at the level the CLI shows: a camera's default is a choice worth knowing.
+        tracing::warn!("{path}: {c}");
+    }
     for a in &adjustments {
         tracing::warn!("{path}: {a}");
     }
@@ -478,7 +454,180 @@ pub fn negotiate(dev: &mut dyn Device, cfg: &CaptureConfig) -> Result<Negotiated
         format: got,
         interval,
         adjustments,
+        chosen,
     })
+}
+
+/// Frame rate fovea wants from a camera when none is configured: the default size is the
+/// largest that streams at least this fast.
+pub const DEFAULT_MIN_FPS: u32 = 25;
+
+/// Sizes worth trying inside a stepwise range (besides its largest and smallest).
+const COMMON_SIZES: [(u32, u32); 12] = [
+    (3840, 2160),
+    (2592, 1944),
+    (2048, 1536),
+    (1920, 1080),
+    (1600, 1200),
+    (1280, 960),
+    (1280, 720),
+    (1024, 768),
+    (800, 600),
+    (640, 480),
+    (640, 360),
+    (320, 240),
+];
+
+/// The size (and rate) chosen when the config gives none, and why.
+#[derive(Debug, Clone, PartialEq)]
+struct DefaultMode {
+    width: u32,
+    height: u32,
+    /// The rate to ask for (the fastest the size offers); `None` if the driver lists none.
+    interval: Option<FrameInterval>,
+    reason: String,
+}
+
+/// Candidate sizes of a driver's size list: every discrete size; a stepwise range's
+/// largest and smallest sizes and the common sizes on its grid.
+fn candidate_sizes(sizes: &[SizeRange]) -> Vec<(u32, u32)> {
+    let mut out = Vec::new();
+    for s in sizes {
+        match *s {
+            SizeRange::Discrete { width, height } => out.push((width, height)),
+            SizeRange::Stepwise {
+                min_width,
+                max_width,
+                step_width,
+                min_height,
+                max_height,
+                step_height,
+            } => {
+                out.push((max_width, max_height));
+                out.push((min_width, min_height));
+                let on_grid = |v: u32, min: u32, max: u32, step: u32| {
+                    v >= min && v <= max && (v - min) % step.max(1) == 0
+                };
+                out.extend(COMMON_SIZES.iter().copied().filter(|&(w, h)| {
+                    on_grid(w, min_width, max_width, step_width)
+                        && on_grid(h, min_height, max_height, step_height)
+                }));
+            }
+        }
+    }
+    out.retain(|&(w, h)| w > 0 && h > 0);
+    out.sort_unstable();
+    out.dedup();
+    out
+}
+
+/// The fastest rate a driver lists, as an interval.
+fn fastest(intervals: &[IntervalRange]) -> Option<FrameInterval> {
+    intervals
+        .iter()
+        .map(|i| match *i {
+            IntervalRange::Discrete(i) => i,
+            IntervalRange::Stepwise { min, .. } => min,
+        })
+        .filter(|i| i.fps() > 0.0 && i.fps().is_finite())
+        .max_by(|a, b| a.fps().total_cmp(&b.fps()))
+}
+
+/// Choose the size to ask for when the config gives no (or half a) size: the largest size
+/// that streams at ≥ `fps` (the configured rate, else [`DEFAULT_MIN_FPS`]) in `fourcc`,
+/// else the fastest size (the largest of the fastest); a configured width or height
+/// restricts the candidates to sizes that have it. Without rate information, the largest
+/// size at the driver's current rate (what V4L2 applications did before asking).
+fn default_mode(
+    dev: &dyn Device,
+    fourcc: FourCc,
+    sizes: &[SizeRange],
+    want_width: Option<u32>,
+    want_height: Option<u32>,
+    fps: Option<u32>,
+) -> DefaultMode {
+    let fmt = fourcc.to_string().trim_end().to_string();
+    let min_fps = f64::from(fps.unwrap_or(DEFAULT_MIN_FPS));
+    let mut candidates = candidate_sizes(sizes);
+    candidates
+        .retain(|&(w, h)| want_width.is_none_or(|x| x == w) && want_height.is_none_or(|x| x == h));
+    let area = |(w, h): (u32, u32)| u64::from(w) * u64::from(h);
+    let rated: Vec<((u32, u32), FrameInterval)> = candidates
+        .iter()
+        .filter_map(|&(w, h)| {
+            let i = dev.intervals(fourcc, w, h).ok()?;
+            Some(((w, h), fastest(&i)?))
+        })
+        .collect();
+    // 0.1 % slack: 1001-based rates (29.97) and rounding in the driver's fraction.
+    let fast_enough = |i: &FrameInterval| i.fps() >= min_fps * 0.999;
+    let largest_fast = rated
+        .iter()
+        .filter(|(_, i)| fast_enough(i))
+        .max_by_key(|(s, _)| (area(*s), s.0));
+    let largest = rated.iter().max_by_key(|(s, _)| (area(*s), s.0));
+    if let (Some(&((w, h), i)), Some(&(big, big_i))) = (largest_fast, largest) {
+        let why = if big == (w, h) {
+            format!("the largest {fmt} size, at {:.3} fps", i.fps())
+        } else {
+            format!(
+                "the largest {fmt} size that streams at ≥ {min_fps} fps ({}x{} runs at most \
+                 {:.3} fps)",
+                big.0,
+                big.1,
+                big_i.fps()
+            )
+        };
+        return DefaultMode {
+            width: w,
+            height: h,
+            interval: Some(i),
+            reason: format!(
+                "no size configured: chose {w}x{h} {fmt} at {:.3} fps, {why}; set width, \
+                 height and fps to choose another",
+                i.fps()
+            ),
+        };
+    }
+    if let Some(&((w, h), i)) = rated.iter().max_by(|a, b| {
+        a.1.fps()
+            .total_cmp(&b.1.fps())
+            .then(area(a.0).cmp(&area(b.0)))
+    }) {
+        return DefaultMode {
+            width: w,
+            height: h,
+            interval: Some(i),
+            reason: format!(
+                "no size configured: chose {w}x{h} {fmt} at {:.3} fps, the fastest size \
+                 (no {fmt} size streams at ≥ {min_fps} fps); set width, height and fps to \
+                 choose another",
+                i.fps()
+            ),
+        };
+    }
+    let (lw, lh) = candidates
+        .iter()
+        .copied()
+        .max_by_key(|s| (area(*s), s.0))
+        .or_else(|| {
+            sizes
+                .iter()
+                .map(SizeRange::largest)
+                .max_by_key(|s| area(*s))
+        })
+        .unwrap_or((640, 480));
+    let (w, h) = (want_width.unwrap_or(lw), want_height.unwrap_or(lh));
+    DefaultMode {
+        width: w,
+        height: h,
+        interval: None,
+        reason: format!(
+            "no size configured: chose {w}x{h} {fmt}, the largest size, at the driver's \
+             current rate (it lists no frame rates); set width, height and fps to choose \
+             another"
+        ),
+    }
 }
 
 /// A control as applied.
@@ -790,6 +939,142 @@ pub fn capture_next(
             }
             Err(e) => return Err(io_err(device, "VIDIOC_DQBUF")(e)),
         }
+    }
+}
+
+/// A device that can stream: what [`Capture`] needs beyond the queries of [`Device`].
+/// The real device maps its buffers; the tests' fake records the calls.
+pub trait StreamingDevice: Device {
+    /// The buffer queue of a running stream. Dropping it stops the stream and releases
+    /// its buffers (`VIDIOC_STREAMOFF`, unmap, `VIDIOC_REQBUFS` 0) on the device's file
+    /// descriptor, so it must be dropped while the device is still open.
+    type Queue: BufferQueue;
+    /// Request `buffers` buffers, queue them all and start streaming.
+    fn start_streaming(&mut self, buffers: u32) -> std::io::Result<Self::Queue>;
+}
+
+/// A capture over any [`StreamingDevice`] as a [`FrameSource`]: open and negotiate, stream,
+/// dequeue. [`V4l2Source`] is this over the real device.
+///
+/// The stream runs on the device's file descriptor, so it is stopped before the device is
+/// closed: [`Drop`] stops it first, whatever the field order (which puts the stream first
+/// too), so a source dropped while streaming, without [`FrameSource::stop`], never sends
+/// `VIDIOC_STREAMOFF` / `VIDIOC_REQBUFS` to a closed descriptor, or to another file that
+/// reused its number.
+pub struct Capture<D: StreamingDevice> {
+    stream: Option<D::Queue>,
+    device: D,
+    info: StreamInfo,
+    cfg: CaptureConfig,
+    state: CaptureState,
+}
+
+impl<D: StreamingDevice> Drop for Capture<D> {
+    fn drop(&mut self) {
+        // Stop the stream while `device` (its file descriptor) is still open.
+        self.stream = None;
+    }
+}
+
+impl<D: StreamingDevice> fmt::Debug for Capture<D> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Capture")
+            .field("device", &self.info.device)
+            .field("streaming", &self.stream.is_some())
+            .field("stream", &self.info)
+            .finish()
+    }
+}
+
+impl<D: StreamingDevice> Capture<D> {
+    /// Check the config, negotiate and apply controls on an open device. Streaming starts
+    /// on [`FrameSource::start`] or the first `next_frame`.
+    pub fn new(mut device: D, cfg: &CaptureConfig) -> Result<Capture<D>, SourceError> {
+        let path = device.path();
+        cfg.validate(&path)?;
+        let caps = device.caps().map_err(io_err(&path, "VIDIOC_QUERYCAP"))?;
+        let n = negotiate(&mut device, cfg)?;
+        apply_controls(&mut device, &cfg.controls)?;
+        let info = StreamInfo {
+            name: cfg.name.clone(),
+            format: n.format,
+            interval: n.interval,
+            device: path,
+            driver: caps.driver,
+            card: caps.card,
+            bus: caps.bus,
+            calibration: cfg.calibration.clone(),
+        };
+        Ok(Capture {
+            stream: None,
+            device,
+            info,
+            cfg: cfg.clone(),
+            state: CaptureState::new(),
+        })
+    }
+
+    /// The device.
+    pub fn device(&self) -> &D {
+        &self.device
+    }
+}
+
+impl<D> FrameSource for Capture<D>
+where
+    D: StreamingDevice + Send,
+    D::Queue: Send,
+{
+    fn stream(&self) -> &StreamInfo {
+        &self.info
+    }
+
+    fn start(&mut self) -> Result<(), SourceError> {
+        if self.stream.is_none() {
+            let s = self
+                .device
+                .start_streaming(self.cfg.buffers)
+                .map_err(io_err(&self.info.device, "start streaming"))?;
+            self.stream = Some(s);
+            self.state.last_frame = Instant::now();
+        }
+        Ok(())
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.stream = None;
+        Ok(())
+    }
+
+    fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
+        self.start()?;
+        let Some(stream) = self.stream.as_mut() else {
+            return Err(SourceError::Disconnected {
+                device: self.info.device.clone(),
+                reason: "stream not started".into(),
+            });
+        };
+        let disconnect_after = Duration::from_millis(self.cfg.disconnect_after_ms);
+        let result = capture_next(
+            stream,
+            &mut self.state,
+            &self.info,
+            pool,
+            timeout,
+            disconnect_after,
+        );
+        if matches!(
+            result,
+            Err(SourceError::Disconnected { .. } | SourceError::Io { .. })
+        ) {
+            // Unmap and release the buffers now; start() maps fresh ones.
+            self.stream = None;
+        }
+        result
+    }
+
+    fn stats(&self) -> SourceStats {
+        self.state.stats
     }
 }
 

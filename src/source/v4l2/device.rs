@@ -9,9 +9,8 @@
 //! (`tests/v4l2_vivid.rs`, `tests/vm/`).
 
 use super::{
-    apply_controls, capture_next, describe, io_err, negotiate, BufferQueue, CaptureConfig,
-    CaptureState, ControlDesc, ControlKind, Dequeued, Device, DeviceCaps, DeviceListing, DeviceRef,
-    FormatDesc, IntervalRange, SizeRange,
+    describe, BufferQueue, Capture, CaptureConfig, ControlDesc, ControlKind, Dequeued, Device,
+    DeviceCaps, DeviceListing, DeviceRef, FormatDesc, IntervalRange, SizeRange, StreamingDevice,
 };
 use crate::frame::{FourCc, Frame, FrameFormat, FramePool};
 use crate::source::{FrameInterval, FrameSource, SourceError, SourceStats, StreamInfo};
@@ -19,8 +18,8 @@ use std::io;
 use std::os::raw::c_void;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
-use v4l::video::Capture;
+use std::time::Duration;
+use v4l::video::Capture as _;
 
 /// Run a `v4l` call that may panic on unexpected driver data.
 fn guarded<T>(what: &str, f: impl FnOnce() -> io::Result<T>) -> io::Result<T> {
@@ -240,7 +239,7 @@ impl Device for V4l2Device {
 /// mmap streaming buffers, managed directly: queue all, STREAMON, poll + DQBUF with a
 /// timeout, QBUF after copying. `Drop` stops the stream and unmaps, ignoring errors (a
 /// vanished device cannot be stopped, and that is fine).
-struct MmapStream {
+pub(crate) struct MmapStream {
     fd: i32,
     bufs: Vec<(*mut u8, usize)>,
     streaming: bool,
@@ -392,21 +391,12 @@ impl Drop for MmapStream {
     }
 }
 
-/// A V4L2 camera as a [`FrameSource`].
-pub struct V4l2Source {
-    device: V4l2Device,
-    stream: Option<MmapStream>,
-    info: StreamInfo,
-    cfg: CaptureConfig,
-    state: CaptureState,
-}
+/// A V4L2 camera as a [`FrameSource`]: a [`Capture`] over the real device.
+pub struct V4l2Source(Capture<V4l2Device>);
 
 impl std::fmt::Debug for V4l2Source {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("V4l2Source")
-            .field("device", &self.device.path)
-            .field("stream", &self.info)
-            .finish()
+        f.debug_tuple("V4l2Source").field(&self.0).finish()
     }
 }
 
@@ -416,27 +406,17 @@ impl V4l2Source {
     pub fn open(dev: &DeviceRef, cfg: &CaptureConfig) -> Result<V4l2Source, SourceError> {
         let path = dev.path();
         let shown = path.display().to_string();
-        let mut device = V4l2Device::open(&path).map_err(|e| open_error(&shown, e))?;
-        let caps = device.caps().map_err(io_err(&shown, "VIDIOC_QUERYCAP"))?;
-        let n = negotiate(&mut device, cfg)?;
-        apply_controls(&mut device, &cfg.controls)?;
-        let info = StreamInfo {
-            name: cfg.name.clone(),
-            format: n.format,
-            interval: n.interval,
-            device: shown,
-            driver: caps.driver,
-            card: caps.card,
-            bus: caps.bus,
-            calibration: cfg.calibration.clone(),
-        };
-        Ok(V4l2Source {
-            device,
-            stream: None,
-            info,
-            cfg: cfg.clone(),
-            state: CaptureState::new(),
-        })
+        cfg.validate(&shown)?;
+        let device = V4l2Device::open(&path).map_err(|e| open_error(&shown, e))?;
+        Ok(V4l2Source(Capture::new(device, cfg)?))
+    }
+}
+
+impl StreamingDevice for V4l2Device {
+    type Queue = MmapStream;
+
+    fn start_streaming(&mut self, buffers: u32) -> io::Result<MmapStream> {
+        MmapStream::new(self.fd(), buffers)
     }
 }
 
@@ -466,54 +446,19 @@ fn open_error(device: &str, source: io::Error) -> SourceError {
 
 impl FrameSource for V4l2Source {
     fn stream(&self) -> &StreamInfo {
-        &self.info
+        self.0.stream()
     }
-
     fn start(&mut self) -> Result<(), SourceError> {
-        if self.stream.is_none() {
-            let count = self.cfg.buffers.clamp(2, 32);
-            let s = MmapStream::new(self.device.fd(), count)
-                .map_err(io_err(&self.info.device, "start streaming"))?;
-            self.stream = Some(s);
-            self.state.last_frame = Instant::now();
-        }
-        Ok(())
+        self.0.start()
     }
-
     fn stop(&mut self) -> Result<(), SourceError> {
-        self.stream = None;
-        Ok(())
+        self.0.stop()
     }
-
     fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
-        self.start()?;
-        let Some(stream) = self.stream.as_mut() else {
-            return Err(SourceError::Disconnected {
-                device: self.info.device.clone(),
-                reason: "stream not started".into(),
-            });
-        };
-        let disconnect_after = Duration::from_millis(self.cfg.disconnect_after_ms);
-        let result = capture_next(
-            stream,
-            &mut self.state,
-            &self.info,
-            pool,
-            timeout,
-            disconnect_after,
-        );
-        if matches!(
-            result,
-            Err(SourceError::Disconnected { .. } | SourceError::Io { .. })
-        ) {
-            // Unmap and release the buffers now; start() maps fresh ones.
-            self.stream = None;
-        }
-        result
+        self.0.next_frame(pool, timeout)
     }
-
     fn stats(&self) -> SourceStats {
-        self.state.stats
+        self.0.stats()
     }
 }
 

@@ -10,6 +10,8 @@ struct Fake {
     sizes: Vec<(u32, u32)>,
     /// Frame rates the driver can do; requests snap to the nearest.
     fps: Vec<u32>,
+    /// Per size, the rates it can do instead of `fps` (vivid: the larger, the slower).
+    rates: BTreeMap<(u32, u32), Vec<u32>>,
     /// Pad each row to a multiple of this many bytes.
     align: u32,
     /// Format the driver substitutes when asked for one it lacks (vivid does this).
@@ -54,6 +56,7 @@ impl Fake {
             formats: vec![FourCc::MJPEG, FourCc::YUYV],
             sizes: vec![(640, 480), (1280, 720), (320, 240)],
             fps: vec![15, 30],
+            rates: BTreeMap::new(),
             align: 1,
             substitute: None,
             current: FrameFormat::packed(FourCc::YUYV, 640, 480),
@@ -98,6 +101,11 @@ impl Fake {
         }
     }
 
+    /// The rates the driver offers at `(w, h)`.
+    fn rates_at(&self, w: u32, h: u32) -> &[u32] {
+        self.rates.get(&(w, h)).unwrap_or(&self.fps)
+    }
+
     fn check(&self) -> io::Result<()> {
         if self.unplugged {
             Err(io::Error::from_raw_os_error(libc::ENODEV))
@@ -140,9 +148,9 @@ impl Device for Fake {
             .map(|&(width, height)| SizeRange::Discrete { width, height })
             .collect())
     }
-    fn intervals(&self, _: FourCc, _: u32, _: u32) -> io::Result<Vec<IntervalRange>> {
+    fn intervals(&self, _: FourCc, w: u32, h: u32) -> io::Result<Vec<IntervalRange>> {
         Ok(self
-            .fps
+            .rates_at(w, h)
             .iter()
             .map(|&f| IntervalRange::Discrete(FrameInterval::from_fps(f)))
             .collect())
@@ -176,7 +184,7 @@ impl Device for Fake {
         self.check()?;
         let want_fps = want.fps();
         let &fps = self
-            .fps
+            .rates_at(self.current.width, self.current.height)
             .iter()
             .min_by(|a, b| {
                 (f64::from(**a) - want_fps)
@@ -218,6 +226,104 @@ fn default_request_takes_the_cheapest_format_at_the_largest_size() {
     assert_eq!(n.format, FrameFormat::packed(FourCc::YUYV, 1280, 720));
     assert_eq!(n.interval, Some(FrameInterval::from_fps(30)));
     assert!(n.adjustments.is_empty(), "{:?}", n.adjustments);
+}
+
+/// A vivid-like webcam: the larger the size, the slower (vivid's webcam input offers
+/// 3840x2160 at well under 25 fps).
+fn slow_at_large_sizes() -> Fake {
+    let mut dev = Fake::webcam();
+    dev.sizes = vec![
+        (320, 180),
+        (640, 480),
+        (1280, 720),
+        (1920, 1080),
+        (3840, 2160),
+    ];
+    dev.rates = BTreeMap::from([
+        ((320, 180), vec![5, 30, 60]),
+        ((640, 480), vec![5, 30, 60]),
+        ((1280, 720), vec![5, 15, 25]),
+        ((1920, 1080), vec![5, 10]),
+        ((3840, 2160), vec![1, 2]),
+    ]);
+    dev
+}
+
+#[test]
+fn default_size_is_the_largest_that_streams_at_25_fps() {
+    let mut dev = slow_at_large_sizes();
+    let n = negotiate(&mut dev, &cfg()).unwrap();
+    assert_eq!(n.format, FrameFormat::packed(FourCc::YUYV, 1280, 720));
+    assert_eq!(n.interval, Some(FrameInterval::from_fps(25)));
+    let why = n.chosen.expect("the choice is explained");
+    assert!(why.contains("chose 1280x720 YUYV at 25.000 fps"), "{why}");
+    assert!(why.contains("3840x2160 runs at most 2.000 fps"), "{why}");
+    assert!(n.adjustments.is_empty(), "{:?}", n.adjustments);
+    // A configured rate is the threshold instead.
+    let mut dev = slow_at_large_sizes();
+    let c = CaptureConfig {
+        fps: Some(10),
+        ..cfg()
+    };
+    let n = negotiate(&mut dev, &c).unwrap();
+    assert_eq!((n.format.width, n.format.height), (1920, 1080));
+    assert_eq!(n.interval, Some(FrameInterval::from_fps(10)));
+    // A configured width restricts the candidates.
+    let mut dev = slow_at_large_sizes();
+    let c = CaptureConfig {
+        width: Some(640),
+        ..cfg()
+    };
+    let n = negotiate(&mut dev, &c).unwrap();
+    assert_eq!((n.format.width, n.format.height), (640, 480));
+    assert_eq!(n.interval, Some(FrameInterval::from_fps(60)));
+    // A size in the config: no choice to explain.
+    let mut dev = slow_at_large_sizes();
+    let c = CaptureConfig {
+        width: Some(3840),
+        height: Some(2160),
+        ..cfg()
+    };
+    assert_eq!(negotiate(&mut dev, &c).unwrap().chosen, None);
+}
+
+#[test]
+fn default_size_without_any_fast_size_is_the_fastest() {
+    let mut dev = slow_at_large_sizes();
+    for r in dev.rates.values_mut() {
+        r.retain(|&f| f <= 10);
+    }
+    let n = negotiate(&mut dev, &cfg()).unwrap();
+    // Every size but 1920x1080 reaches 5 fps at most; it reaches 10.
+    assert_eq!((n.format.width, n.format.height), (1920, 1080));
+    assert_eq!(n.interval, Some(FrameInterval::from_fps(10)));
+    let why = n.chosen.unwrap();
+    assert!(why.contains("the fastest size"), "{why}");
+    assert!(why.contains("no YUYV size streams at ≥ 25 fps"), "{why}");
+}
+
+#[test]
+fn stepwise_sizes_offer_their_common_sizes() {
+    let s = [SizeRange::Stepwise {
+        min_width: 16,
+        max_width: 4096,
+        step_width: 16,
+        min_height: 16,
+        max_height: 2160,
+        step_height: 8,
+    }];
+    let c = candidate_sizes(&s);
+    for want in [
+        (4096, 2160),
+        (16, 16),
+        (1920, 1080),
+        (1280, 720),
+        (640, 480),
+    ] {
+        assert!(c.contains(&want), "{want:?} missing from {c:?}");
+    }
+    // Every candidate lies on the range's grid.
+    assert!(c.iter().all(|&(w, h)| w % 16 == 0 && h % 8 == 0), "{c:?}");
 }
 
 #[test]
@@ -644,4 +750,159 @@ fn a_driver_clock_that_is_not_monotonic_is_replaced_by_ours() {
     assert!(f.timestamp_ns >= before);
     assert!(f.timestamp_ns <= crate::frame::monotonic_now_ns());
     assert!(st.warned_clock);
+}
+
+/// What happened to a fake device's file descriptor, in order: the calls a stream makes on
+/// it and the moment it is closed.
+type FdLog = std::sync::Arc<std::sync::Mutex<Vec<&'static str>>>;
+
+fn log(l: &FdLog, what: &'static str) {
+    if let Ok(mut v) = l.lock() {
+        v.push(what);
+    }
+}
+
+/// A streaming fake: the [`Fake`] driver's answers, a file descriptor that is closed when
+/// the device is dropped, and streams that record their calls on it.
+struct FakeStreaming {
+    fake: Fake,
+    fd: FdLog,
+}
+
+impl Drop for FakeStreaming {
+    fn drop(&mut self) {
+        log(&self.fd, "close");
+    }
+}
+
+/// A fake's running stream: no frames (every dequeue times out), its stop recorded.
+struct FakeStream {
+    fd: FdLog,
+}
+
+impl BufferQueue for FakeStream {
+    fn dequeue(&mut self, _timeout: Duration) -> io::Result<Dequeued> {
+        Err(io::Error::from(io::ErrorKind::TimedOut))
+    }
+    fn bytes(&self, _d: &Dequeued) -> &[u8] {
+        &[]
+    }
+    fn queue(&mut self, _index: usize) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Drop for FakeStream {
+    fn drop(&mut self) {
+        log(&self.fd, "VIDIOC_STREAMOFF");
+        log(&self.fd, "VIDIOC_REQBUFS 0");
+    }
+}
+
+macro_rules! forward_device {
+    ($t:ty) => {
+        impl Device for $t {
+            fn path(&self) -> String {
+                self.fake.path()
+            }
+            fn caps(&self) -> io::Result<DeviceCaps> {
+                self.fake.caps()
+            }
+            fn formats(&self) -> io::Result<Vec<FormatDesc>> {
+                self.fake.formats()
+            }
+            fn sizes(&self, f: FourCc) -> io::Result<Vec<SizeRange>> {
+                self.fake.sizes(f)
+            }
+            fn intervals(&self, f: FourCc, w: u32, h: u32) -> io::Result<Vec<IntervalRange>> {
+                self.fake.intervals(f, w, h)
+            }
+            fn set_format(&mut self, want: FrameFormat) -> io::Result<FrameFormat> {
+                self.fake.set_format(want)
+            }
+            fn format(&self) -> io::Result<FrameFormat> {
+                self.fake.format()
+            }
+            fn set_interval(&mut self, i: FrameInterval) -> io::Result<FrameInterval> {
+                self.fake.set_interval(i)
+            }
+            fn interval(&self) -> io::Result<Option<FrameInterval>> {
+                self.fake.interval()
+            }
+            fn controls(&self) -> io::Result<Vec<ControlDesc>> {
+                self.fake.controls()
+            }
+            fn control(&self, id: u32) -> io::Result<i64> {
+                self.fake.control(id)
+            }
+            fn set_control(&mut self, id: u32, v: i64) -> io::Result<()> {
+                self.fake.set_control(id, v)
+            }
+        }
+    };
+}
+forward_device!(FakeStreaming);
+
+impl StreamingDevice for FakeStreaming {
+    type Queue = FakeStream;
+    fn start_streaming(&mut self, _buffers: u32) -> io::Result<FakeStream> {
+        log(&self.fd, "VIDIOC_REQBUFS");
+        log(&self.fd, "VIDIOC_STREAMON");
+        Ok(FakeStream {
+            fd: self.fd.clone(),
+        })
+    }
+}
+
+fn streaming_fake() -> (FakeStreaming, FdLog) {
+    let fd = FdLog::default();
+    (
+        FakeStreaming {
+            fake: Fake::webcam(),
+            fd: fd.clone(),
+        },
+        fd,
+    )
+}
+
+#[test]
+fn a_capture_dropped_while_streaming_stops_the_stream_before_closing_the_device() {
+    let (dev, fd) = streaming_fake();
+    let mut cap = Capture::new(dev, &cfg()).unwrap();
+    cap.start().unwrap();
+    // Dropped without stop(), as `fovea record` does on its way out.
+    drop(cap);
+    let calls = fd.lock().unwrap().clone();
+    assert_eq!(
+        calls,
+        [
+            "VIDIOC_REQBUFS",
+            "VIDIOC_STREAMON",
+            "VIDIOC_STREAMOFF",
+            "VIDIOC_REQBUFS 0",
+            "close"
+        ],
+        "every stream call must reach the device's descriptor before it is closed"
+    );
+}
+
+#[test]
+fn buffers_outside_their_range_are_refused_before_the_device_is_touched() {
+    for buffers in [0, 1, 33, 1000] {
+        let (dev, fd) = streaming_fake();
+        let c = CaptureConfig { buffers, ..cfg() };
+        let e = Capture::new(dev, &c).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                SourceError::Config {
+                    field: "buffers",
+                    ..
+                }
+            ),
+            "{buffers}: {e}"
+        );
+        assert!(e.to_string().contains("expected 2..=32"), "{e}");
+        assert_eq!(*fd.lock().unwrap(), ["close"]);
+    }
 }
