@@ -42,6 +42,7 @@
 // Library code reports errors; it does not unwrap (tests may).
 #![warn(clippy::unwrap_used)]
 
+pub mod bench;
 pub mod calib;
 pub mod frame;
 pub mod model;

@@ -1,7 +1,7 @@
 //! `fovea bench accuracy --plot`: error against the reference versus time per output pixel.
 
-use super::bench_cmd::KernelRecord;
 use anyhow::{anyhow, Context, Result};
+use fovea::bench::accuracy::KernelRecord;
 use plotters::prelude::*;
 use plotters::style::{register_font, FontStyle};
 use std::path::Path;

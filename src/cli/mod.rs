@@ -7,8 +7,6 @@ use std::io::Write;
 use std::process::ExitCode;
 
 mod bench_cmd;
-#[cfg(feature = "opencv")]
-mod bench_opencv;
 mod bench_pipeline;
 mod bench_plot;
 mod camera_args;
