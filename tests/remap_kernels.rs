@@ -549,3 +549,35 @@ fn fixed_point_plans_are_bit_exact_on_every_default_view() {
         }
     }
 }
+
+/// The polar view (rows are rings, crossing every input row) is walked in tiles at the
+/// benchmark's sizes; views whose rows follow the input's rows keep the row-major walk.
+#[test]
+fn fixed_point_plans_tile_the_views_whose_rows_cross_the_input() {
+    use fovea::calib::Calibration;
+    use fovea::remap::Walk;
+    use fovea::view::{View, ViewConfig};
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, std::path::Path::new("example-waf.ron")).unwrap();
+    for (w, h) in [(640, 480), (1280, 960)] {
+        let cam = calib.scaled_to(w, h).unwrap().camera();
+        for spec in &ViewConfig::default().views {
+            let view = View::new(spec, &cam).unwrap();
+            let lut = view.lut().unwrap();
+            for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
+                let layout = InputLayout::packed(w as usize, h as usize, kind);
+                let Remapper::Fixed(plan) =
+                    view.remapper(&lut, Interp::FIXED, layout, [0; 3]).unwrap()
+                else {
+                    panic!("not a fixed plan");
+                };
+                eprintln!("{w}x{h} {kind} {}: {:?}", view.name(), plan.walk());
+                match view.name() {
+                    "polar" => assert_ne!(plan.walk(), Walk::Rows, "{w}x{h} {kind} polar"),
+                    "fovea" | "rf" => assert_eq!(plan.walk(), Walk::Rows, "{w}x{h} {kind}"),
+                    _ => {}
+                }
+            }
+        }
+    }
+}
