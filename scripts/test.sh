@@ -6,6 +6,8 @@ cd "$(dirname "$0")/.."
 scripts/setup-system.sh
 cargo fmt --check
 cargo clippy --all-targets -- -D warnings
+# The library alone, as a crate with `default-features = false` builds it (no CLI crates).
+cargo clippy --lib --no-default-features -- -D warnings
 # Every feature CI can build: `opencv` (Debian's OpenCV 4.6, for `fovea bench accuracy`) is
 # linted and compiled; the benchmark itself is not run here.
 cargo clippy --all-targets --features opencv -- -D warnings

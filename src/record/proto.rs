@@ -4,102 +4,129 @@
 //!
 //! Field numbers are those of the Foxglove schemas (`foxglove/RawImage.proto`,
 //! `foxglove/CompressedImage.proto`). Messages are encoded by hand so a frame costs one
-//! copy into a reused buffer and no allocation; the descriptor is built with `prost-types`
-//! so it is a well-formed `FileDescriptorSet` by construction. The independent reader test
+//! copy into a reused buffer and no allocation; the descriptor too (a constant), so the
+//! library needs no protobuf crate: a unit test checks it byte for byte against the same
+//! `FileDescriptorSet` built with `prost-types` (a dev-dependency). The independent reader test
 //! (`tests/python/check_mcap.py`) decodes our messages from this descriptor alone.
-
-use prost::Message;
-use prost_types::field_descriptor_proto::{Label, Type};
-use prost_types::{DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet};
 
 /// Schema name of raw frames.
 pub const RAW_IMAGE: &str = "foxglove.RawImage";
 /// Schema name of MJPEG frames.
 pub const COMPRESSED_IMAGE: &str = "foxglove.CompressedImage";
 
-fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>) -> FieldDescriptorProto {
-    FieldDescriptorProto {
-        name: Some(name.to_string()),
-        number: Some(number),
-        label: Some(Label::Optional as i32),
-        r#type: Some(ty as i32),
-        type_name: type_name.map(str::to_string),
-        json_name: None,
-        ..Default::default()
+/// `FieldDescriptorProto.Type` values (descriptor.proto).
+#[derive(Clone, Copy)]
+enum FieldType {
+    Int64 = 3,
+    Int32 = 5,
+    Fixed32 = 7,
+    String = 9,
+    Message = 11,
+    Bytes = 12,
+}
+
+/// `FieldDescriptorProto.Label.LABEL_OPTIONAL`.
+const LABEL_OPTIONAL: u64 = 1;
+
+/// One field of a message: name, number, type (and the type's name for a message field).
+type FieldSpec = (&'static str, u32, FieldType, Option<&'static str>);
+
+/// A `FieldDescriptorProto`: name (1), number (3), label (4), type (5), type_name (6),
+/// in field order, as protobuf encoders write them.
+fn field_descriptor(out: &mut Vec<u8>, (name, number, ty, type_name): FieldSpec) {
+    len_field(out, 1, name.as_bytes());
+    key(out, 3, 0);
+    varint(out, u64::from(number));
+    key(out, 4, 0);
+    varint(out, LABEL_OPTIONAL);
+    key(out, 5, 0);
+    varint(out, ty as u64);
+    if let Some(t) = type_name {
+        len_field(out, 6, t.as_bytes());
     }
 }
 
-fn timestamp_file() -> FileDescriptorProto {
-    FileDescriptorProto {
-        name: Some("google/protobuf/timestamp.proto".into()),
-        package: Some("google.protobuf".into()),
-        message_type: vec![DescriptorProto {
-            name: Some("Timestamp".into()),
-            field: vec![
-                field("seconds", 1, Type::Int64, None),
-                field("nanos", 2, Type::Int32, None),
-            ],
-            ..Default::default()
-        }],
-        syntax: Some("proto3".into()),
-        ..Default::default()
+/// A `FileDescriptorProto` with one message: name (1), package (2), dependency (3),
+/// message_type (4: a `DescriptorProto`, name (1) and field (2)), syntax (12).
+fn file_descriptor(
+    out: &mut Vec<u8>,
+    file: &str,
+    package: &str,
+    dependency: Option<&str>,
+    message: &str,
+    fields: &[FieldSpec],
+) {
+    len_field(out, 1, file.as_bytes());
+    len_field(out, 2, package.as_bytes());
+    if let Some(d) = dependency {
+        len_field(out, 3, d.as_bytes());
     }
+    let mut msg = Vec::new();
+    len_field(&mut msg, 1, message.as_bytes());
+    for &f in fields {
+        let mut fd = Vec::new();
+        field_descriptor(&mut fd, f);
+        len_field(&mut msg, 2, &fd);
+    }
+    len_field(out, 4, &msg);
+    len_field(out, 12, b"proto3");
 }
 
-fn image_file(schema: &str) -> FileDescriptorProto {
-    let ts = field(
-        "timestamp",
-        1,
-        Type::Message,
-        Some(".google.protobuf.Timestamp"),
-    );
-    let (file, message, fields) = if schema == COMPRESSED_IMAGE {
+/// The serialized `FileDescriptorSet` for `schema` ([`RAW_IMAGE`] or
+/// [`COMPRESSED_IMAGE`]), dependencies first: `google/protobuf/timestamp.proto`, then the
+/// Foxglove file. Encoded by hand (it is a constant); a test checks it byte for byte
+/// against the same set built with `prost-types`.
+pub fn descriptor_set(schema: &str) -> Vec<u8> {
+    use FieldType::*;
+    let timestamp = ("timestamp", 1, Message, Some(".google.protobuf.Timestamp"));
+    let (file, message, fields): (_, _, &[FieldSpec]) = if schema == COMPRESSED_IMAGE {
         (
             "foxglove/CompressedImage.proto",
             "CompressedImage",
-            vec![
-                ts,
-                field("frame_id", 4, Type::String, None),
-                field("data", 2, Type::Bytes, None),
-                field("format", 3, Type::String, None),
+            &[
+                timestamp,
+                ("frame_id", 4, String, None),
+                ("data", 2, Bytes, None),
+                ("format", 3, String, None),
             ],
         )
     } else {
         (
             "foxglove/RawImage.proto",
             "RawImage",
-            vec![
-                ts,
-                field("frame_id", 7, Type::String, None),
-                field("width", 2, Type::Fixed32, None),
-                field("height", 3, Type::Fixed32, None),
-                field("encoding", 4, Type::String, None),
-                field("step", 5, Type::Fixed32, None),
-                field("data", 6, Type::Bytes, None),
+            &[
+                timestamp,
+                ("frame_id", 7, String, None),
+                ("width", 2, Fixed32, None),
+                ("height", 3, Fixed32, None),
+                ("encoding", 4, String, None),
+                ("step", 5, Fixed32, None),
+                ("data", 6, Bytes, None),
             ],
         )
     };
-    FileDescriptorProto {
-        name: Some(file.into()),
-        package: Some("foxglove".into()),
-        dependency: vec!["google/protobuf/timestamp.proto".into()],
-        message_type: vec![DescriptorProto {
-            name: Some(message.into()),
-            field: fields,
-            ..Default::default()
-        }],
-        syntax: Some("proto3".into()),
-        ..Default::default()
-    }
-}
-
-/// The serialized `FileDescriptorSet` for `schema` ([`RAW_IMAGE`] or
-/// [`COMPRESSED_IMAGE`]), dependencies first.
-pub fn descriptor_set(schema: &str) -> Vec<u8> {
-    FileDescriptorSet {
-        file: vec![timestamp_file(), image_file(schema)],
-    }
-    .encode_to_vec()
+    let mut ts_file = Vec::new();
+    file_descriptor(
+        &mut ts_file,
+        "google/protobuf/timestamp.proto",
+        "google.protobuf",
+        None,
+        "Timestamp",
+        &[("seconds", 1, Int64, None), ("nanos", 2, Int32, None)],
+    );
+    let mut image_file = Vec::new();
+    file_descriptor(
+        &mut image_file,
+        file,
+        "foxglove",
+        Some("google/protobuf/timestamp.proto"),
+        message,
+        fields,
+    );
+    let mut set = Vec::new();
+    len_field(&mut set, 1, &ts_file);
+    len_field(&mut set, 1, &image_file);
+    set
 }
 
 fn varint(out: &mut Vec<u8>, mut v: u64) {
@@ -351,6 +378,11 @@ pub fn decode_image(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use prost::Message;
+    use prost_types::field_descriptor_proto::{Label, Type};
+    use prost_types::{
+        DescriptorProto, FieldDescriptorProto, FileDescriptorProto, FileDescriptorSet,
+    };
 
     #[test]
     fn raw_image_round_trips() {
@@ -389,6 +421,94 @@ mod tests {
             if let Ok((_, r)) = decode_image(&out[..cut], false) {
                 assert!(r.end <= cut);
             }
+        }
+    }
+
+    // The descriptor as prost-types builds it: well-formed by construction.
+    fn field(name: &str, number: i32, ty: Type, type_name: Option<&str>) -> FieldDescriptorProto {
+        FieldDescriptorProto {
+            name: Some(name.to_string()),
+            number: Some(number),
+            label: Some(Label::Optional as i32),
+            r#type: Some(ty as i32),
+            type_name: type_name.map(str::to_string),
+            json_name: None,
+            ..Default::default()
+        }
+    }
+
+    fn timestamp_file() -> FileDescriptorProto {
+        FileDescriptorProto {
+            name: Some("google/protobuf/timestamp.proto".into()),
+            package: Some("google.protobuf".into()),
+            message_type: vec![DescriptorProto {
+                name: Some("Timestamp".into()),
+                field: vec![
+                    field("seconds", 1, Type::Int64, None),
+                    field("nanos", 2, Type::Int32, None),
+                ],
+                ..Default::default()
+            }],
+            syntax: Some("proto3".into()),
+            ..Default::default()
+        }
+    }
+
+    fn image_file(schema: &str) -> FileDescriptorProto {
+        let ts = field(
+            "timestamp",
+            1,
+            Type::Message,
+            Some(".google.protobuf.Timestamp"),
+        );
+        let (file, message, fields) = if schema == COMPRESSED_IMAGE {
+            (
+                "foxglove/CompressedImage.proto",
+                "CompressedImage",
+                vec![
+                    ts,
+                    field("frame_id", 4, Type::String, None),
+                    field("data", 2, Type::Bytes, None),
+                    field("format", 3, Type::String, None),
+                ],
+            )
+        } else {
+            (
+                "foxglove/RawImage.proto",
+                "RawImage",
+                vec![
+                    ts,
+                    field("frame_id", 7, Type::String, None),
+                    field("width", 2, Type::Fixed32, None),
+                    field("height", 3, Type::Fixed32, None),
+                    field("encoding", 4, Type::String, None),
+                    field("step", 5, Type::Fixed32, None),
+                    field("data", 6, Type::Bytes, None),
+                ],
+            )
+        };
+        FileDescriptorProto {
+            name: Some(file.into()),
+            package: Some("foxglove".into()),
+            dependency: vec!["google/protobuf/timestamp.proto".into()],
+            message_type: vec![DescriptorProto {
+                name: Some(message.into()),
+                field: fields,
+                ..Default::default()
+            }],
+            syntax: Some("proto3".into()),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn the_hand_encoded_descriptor_is_what_prost_types_encodes() {
+        for schema in [RAW_IMAGE, COMPRESSED_IMAGE] {
+            let expected = FileDescriptorSet {
+                file: vec![timestamp_file(), image_file(schema)],
+            }
+            .encode_to_vec();
+            assert_eq!(descriptor_set(schema), expected, "{schema}");
         }
     }
 
