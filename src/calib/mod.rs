@@ -63,7 +63,7 @@ pub struct Calibration {
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
     /// The file could not be read.
-    #[error("cannot read calibration {}: {source}", path.display())]
+    #[error("cannot read calibration {}", path.display())]
     Io {
         /// The file.
         path: PathBuf,

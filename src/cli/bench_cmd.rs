@@ -196,19 +196,11 @@ fn accuracy(args: AccuracyArgs) -> Result<()> {
         Some(p) => Calibration::load(p)?,
         None => Calibration::from_ron(EXAMPLE_CALIB, Path::new("calib/example-waf.ron"))?,
     };
-    let config = ViewConfig::default();
-    let specs: Vec<_> = config
-        .views
-        .iter()
-        .filter(|v| {
-            args.views
-                .as_ref()
-                .is_none_or(|names| names.iter().any(|n| n == v.name()))
-        })
-        .collect();
-    if specs.is_empty() {
-        bail!("--views selects none of whole, fovea, parafovea, polar, rf");
-    }
+    let config = match &args.views {
+        None => ViewConfig::default(),
+        Some(names) => fovea::config::select_views(&ViewConfig::default(), names)?,
+    };
+    let specs: Vec<_> = config.views.iter().collect();
     let min_time = args.min_time_ms as f64 / 1e3;
     let fill = [0u8; 3];
     let mut report = Report::default();

@@ -158,11 +158,11 @@ fn measure(
 }
 
 pub fn run(args: PipelineArgs) -> Result<()> {
-    let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION))?;
+    let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION)?)?;
     let mut runs = Vec::new();
     let mut ratios = Vec::new();
     for input in INPUTS {
-        let path = data_file(input);
+        let path = data_file(input)?;
         let mut fps = Vec::new();
         for subscribers in [1, 8] {
             eprintln!(
@@ -182,12 +182,18 @@ pub fn run(args: PipelineArgs) -> Result<()> {
     let mut samples = Vec::new();
     let step = (args.soak_frames / 30).max(1);
     let mut next = 0;
-    measure(&data_file(INPUTS[0]), &calib, args.soak_frames, 8, |done| {
-        if done >= next {
-            samples.push((done, rss_mib().0));
-            next = done + step;
-        }
-    })?;
+    measure(
+        &data_file(INPUTS[0])?,
+        &calib,
+        args.soak_frames,
+        8,
+        |done| {
+            if done >= next {
+                samples.push((done, rss_mib().0));
+                next = done + step;
+            }
+        },
+    )?;
     samples.push((args.soak_frames, rss_mib().0));
     let early = samples
         .iter()

@@ -35,12 +35,7 @@ impl CameraArgs {
     /// The capture config: the file's (or the default), with the flags applied over it.
     pub fn capture_config(&self) -> Result<CaptureConfig> {
         let mut cfg = match &self.config {
-            Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("reading {}", path.display()))?;
-                ron::from_str::<CaptureConfig>(&text)
-                    .with_context(|| format!("{}: invalid capture config", path.display()))?
-            }
+            Some(path) => fovea::config::load_capture_config(path)?,
             None => CaptureConfig::default(),
         };
         if let Some(f) = &self.format {

@@ -93,28 +93,33 @@ pub fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
-        Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
+        // The reader of stdout went away (`fovea … | head`): it wants no more output.
+        Err(err) if err.chain().any(|e| e.is::<StdoutClosed>()) => ExitCode::SUCCESS,
         Err(err) => {
+            // `{:#}`: every cause once, outermost first (library errors keep their cause as
+            // `source()` and do not repeat it in their message).
             eprintln!("error: {err:#}");
             ExitCode::FAILURE
         }
     }
 }
 
-/// A closed stdout (`fovea … | head`) is not an error.
-fn is_broken_pipe(err: &anyhow::Error) -> bool {
-    err.chain().any(|e| {
-        e.downcast_ref::<std::io::Error>()
-            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
-    })
-}
+/// Stdout is a closed pipe. Not an error for the user: [`main`] exits quietly with success.
+/// Only [`print_out`] makes it, so a broken pipe elsewhere (a child process, a socket)
+/// stays an error.
+#[derive(Debug, thiserror::Error)]
+#[error("stdout is closed")]
+pub(crate) struct StdoutClosed;
 
-/// Write `text` to stdout, surfacing a broken pipe as an error the caller can ignore.
+/// Write `text` to stdout: every command's output goes through here. A closed pipe becomes
+/// [`StdoutClosed`] (a quiet exit), any other failure (`> /dev/full`) an error.
 pub(crate) fn print_out(text: &str) -> Result<()> {
     let mut out = std::io::stdout().lock();
-    out.write_all(text.as_bytes())?;
-    out.flush()?;
-    Ok(())
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(StdoutClosed.into()),
+        Err(e) => Err(anyhow::Error::new(e).context("writing to stdout")),
+    }
 }
 
 /// Print a value as pretty JSON followed by a newline.

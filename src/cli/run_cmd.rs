@@ -11,7 +11,7 @@ use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::Pacing;
 use fovea::source::sim::SimPacing;
 use fovea::source::{OpenOptions, SourceSpec};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -72,16 +72,14 @@ pub struct RunArgs {
     camera: CameraArgs,
 }
 
-/// A path as given, or else relative to the source tree (for a binary run from elsewhere).
-pub(crate) fn data_file(rel: &str) -> PathBuf {
-    let here = PathBuf::from(rel);
-    if here.exists() {
-        return here;
-    }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+/// A bundled data file (`calib/…`, `recordings/…`), found at run time by
+/// [`fovea::data::find`]: `$FOVEA_DATA_DIR`, beside the executable, its source tree, the
+/// system data directories. Never a path compiled into the binary.
+pub(crate) fn data_file(rel: &str) -> Result<PathBuf> {
+    Ok(fovea::data::find(rel)?)
 }
 
-fn default_source() -> SourceSpec {
+fn default_source() -> Result<SourceSpec> {
     #[cfg(feature = "v4l2")]
     {
         let (found, _) = fovea::source::v4l2::list_devices();
@@ -90,25 +88,34 @@ fn default_source() -> SourceSpec {
                 "fovea run: using the first V4L2 capture device, {}",
                 dev.path
             );
-            return SourceSpec::V4l2(fovea::source::v4l2::DeviceRef::Path(PathBuf::from(
-                &dev.path,
+            return Ok(SourceSpec::V4l2(fovea::source::v4l2::DeviceRef::Path(
+                PathBuf::from(&dev.path),
             )));
         }
     }
-    let rec = data_file(BUNDLED_RECORDING);
+    let rec = data_file(BUNDLED_RECORDING).context(
+        "no V4L2 capture device, and the bundled recording is not installed: give --source \
+         (v4l2:/dev/videoN, replay:FILE.mcap, sim:SCENE.ron or pattern:…)",
+    )?;
     eprintln!(
         "fovea run: no V4L2 capture device; replaying the bundled recording {}",
         rec.display()
     );
-    SourceSpec::Replay(rec)
+    Ok(SourceSpec::Replay(rec))
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
-    let source = args.source.clone().unwrap_or_else(default_source);
-    let calib_path = args
-        .calib
-        .clone()
-        .unwrap_or_else(|| data_file(DEFAULT_CALIBRATION));
+    let source = match args.source.clone() {
+        Some(source) => source,
+        None => default_source()?,
+    };
+    let calib_path = match args.calib.clone() {
+        Some(path) => path,
+        None => data_file(DEFAULT_CALIBRATION).context(
+            "no calibration: give --calib FILE.ron (your camera's calibration); the bundled \
+             example calibration is not installed",
+        )?,
+    };
     let calibration = Calibration::load(&calib_path)?;
     let views = load_config(args.views.as_deref())?;
     let mut options = OpenOptions {

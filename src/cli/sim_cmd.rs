@@ -4,10 +4,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use fovea::frame::FramePool;
 use fovea::record::{Recorder, RecorderOptions};
+use fovea::sim::GroundTruth;
 use fovea::source::sim::{SimClock, SimOptions, SimSource};
 use fovea::source::FrameSource;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
@@ -28,8 +28,7 @@ pub struct SimulateArgs {
 }
 
 pub fn run(args: SimulateArgs) -> Result<()> {
-    let scene_text = std::fs::read_to_string(&args.scene)
-        .with_context(|| format!("reading {}", args.scene.display()))?;
+    let scene_text = fovea::io::read_text_limited(&args.scene, fovea::io::TEXT_FILE_LIMIT)?;
     // Scene time stamps: the same scene makes the same file, byte for byte.
     let options = SimOptions {
         clock: SimClock::Scene,
@@ -47,31 +46,14 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     let sim = source.simulator();
     // The ground truth first (it follows from the scene alone), so a file cut short still
     // has it and the frames stay at the end, as a camera recording's do.
-    let round = |v: f64| (v * 1e4).round() / 1e4;
-    let corners: Vec<Vec<Option<[f64; 2]>>> = (0..args.frames)
-        .map(|n| {
-            sim.corners(sim.delivered(n))
-                .iter()
-                .map(|c| c.map(|p| [round(p.x), round(p.y)]))
-                .collect()
-        })
-        .collect();
-    let effects = sim.effects();
-    let mut truth = BTreeMap::new();
-    truth.insert("scene".to_string(), scene_text);
-    truth.insert("scene_path".to_string(), args.scene.display().to_string());
-    truth.insert("effects".to_string(), effects.join(","));
-    truth.insert(
-        "corners_px_json".to_string(),
-        serde_json::to_string(&corners).context("encoding the corners")?,
+    let truth = GroundTruth::of_simulation(
+        sim,
+        args.frames,
+        scene_text,
+        args.scene.display().to_string(),
     );
-    truth.insert(
-        "corners_note".to_string(),
-        "per delivered frame, every inner checkerboard corner row by row: [x, y] in pixels (image \
-         frame, pixel centres at +0.5, rounded to 1e-4) or null where it is not seen"
-            .to_string(),
-    );
-    recorder.write_metadata("fovea.ground_truth", truth)?;
+    let effects = truth.effects.clone();
+    recorder.write_metadata(GroundTruth::METADATA_NAME, truth.to_metadata())?;
     let pool = FramePool::new(4);
     let bar = ProgressBar::new(args.frames).with_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} frames, {eta} left")
@@ -85,8 +67,8 @@ pub fn run(args: SimulateArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     let summary = recorder.finish()?;
-    println!(
-        "wrote {}: {} frames of {}, {} bytes; effects: {}",
+    super::print_out(&format!(
+        "wrote {}: {} frames of {}, {} bytes; effects: {}\n",
         args.out.display(),
         summary.frames.first().copied().unwrap_or(0),
         info.format,
@@ -96,6 +78,5 @@ pub fn run(args: SimulateArgs) -> Result<()> {
         } else {
             effects.join(", ")
         }
-    );
-    Ok(())
+    ))
 }

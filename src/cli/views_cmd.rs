@@ -8,7 +8,7 @@ use clap::Args;
 use fovea::calib::Calibration;
 use fovea::model::RadialLens;
 use fovea::remap::{Image, InputLayout, Interp};
-use fovea::view::{parse_config, AdWafParams, PlanarTarget, View, ViewConfig, ViewKind, ViewSpec};
+use fovea::view::{AdWafParams, PlanarTarget, View, ViewConfig, ViewKind, ViewSpec};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -51,9 +51,7 @@ pub(crate) fn load_config(path: Option<&Path>) -> Result<ViewConfig> {
     let Some(path) = path else {
         return Ok(ViewConfig::default());
     };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading view configuration {}", path.display()))?;
-    parse_config(&text).with_context(|| format!("in view configuration {}", path.display()))
+    Ok(fovea::config::load_view_config(path)?)
 }
 
 /// The calibration for a frame of `width × height`.
@@ -82,22 +80,9 @@ pub fn run_views(args: ViewsArgs) -> Result<()> {
     let calib = calibration_for(&calib, frame.width, frame.height)?;
     let camera = calib.camera();
     let config = load_config(args.config.as_deref())?;
-    let selected: Vec<&ViewSpec> = match &args.views {
-        None => config.views.iter().collect(),
-        Some(names) => {
-            let mut out = Vec::new();
-            for n in names {
-                let Some(v) = config.views.iter().find(|v| v.name() == n) else {
-                    let known: Vec<&str> = config.views.iter().map(|v| v.name()).collect();
-                    bail!(
-                        "no view named '{n}' (the configuration has: {})",
-                        known.join(", ")
-                    );
-                };
-                out.push(v);
-            }
-            out
-        }
+    let selected = match &args.views {
+        None => config,
+        Some(names) => fovea::config::select_views(&config, names)?,
     };
     let src = frame.as_ref();
     let layout = InputLayout::of(&src);
@@ -111,7 +96,7 @@ pub fn run_views(args: ViewsArgs) -> Result<()> {
         "remap_ms".into(),
         "file".into(),
     ]];
-    for spec in selected {
+    for spec in &selected.views {
         let view = View::new(spec, &camera)?;
         let t0 = Instant::now();
         let lut = view.lut()?;

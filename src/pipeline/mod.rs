@@ -549,10 +549,9 @@ impl CaptureCtx {
                     let _ = src.stop();
                     drop(src);
                     self.count(|c| c.disconnects += 1);
-                    tracing::warn!("{}: {e}; reopening", self.name);
-                    self.publisher.status(&Status::Disconnected {
-                        reason: e.to_string(),
-                    });
+                    let reason = crate::error::Chain(&e).to_string();
+                    tracing::warn!("{}: {reason}; reopening", self.name);
+                    self.publisher.status(&Status::Disconnected { reason });
                     match self.reopen() {
                         Some(new) => {
                             src = new;
@@ -824,7 +823,7 @@ impl RecorderThread {
                 for frame in rx.iter() {
                     if let Err(e) = recorder.write_frame(id, &frame) {
                         publisher.status(&Status::RecordingFailed {
-                            reason: e.to_string(),
+                            reason: crate::error::Chain(&e).to_string(),
                         });
                         // Finish what was written; drain the rest unrecorded.
                         let _ = recorder.finish();
@@ -845,7 +844,7 @@ impl RecorderThread {
         drop(self.tx);
         match self.handle.join() {
             Ok(Ok(())) => {}
-            Ok(Err(e)) => tracing::warn!("recording: {e}"),
+            Ok(Err(e)) => tracing::warn!("recording: {}", crate::error::Chain(&e)),
             Err(_) => publisher.status(&Status::RecordingFailed {
                 reason: "the recorder thread panicked".into(),
             }),

@@ -38,7 +38,7 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum RecordError {
     /// The file could not be created, read or written.
-    #[error("{path}: {op}: {source}")]
+    #[error("{path}: {op}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -57,7 +57,7 @@ pub enum RecordError {
         reason: String,
     },
     /// The MCAP library refused a write.
-    #[error("{path}: writing MCAP: {source}")]
+    #[error("{path}: writing MCAP")]
     Mcap {
         /// The file.
         path: PathBuf,
@@ -286,7 +286,7 @@ pub fn record_from(
             }
             Err(SourceError::Timeout { .. }) => continue,
             Err(SourceError::EndOfStream { .. }) => break RunEnd::EndOfStream,
-            Err(e) => break RunEnd::SourceFailed(e.to_string()),
+            Err(e) => break RunEnd::SourceFailed(crate::error::Chain(&e).to_string()),
         }
     };
     let summary = recorder.finish()?;

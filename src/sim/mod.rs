@@ -8,12 +8,14 @@
 
 pub mod camera;
 pub mod flow;
+pub mod ground_truth;
 pub mod render;
 pub mod scene;
 pub mod simulator;
 
 pub use camera::{ImagePoint, Motion, SimCamera};
 pub use flow::{FlowConfig, FlowMotion, FlowReport};
+pub use ground_truth::{GroundTruth, GroundTruthError};
 pub use render::{Checkerboard, PlaneTarget};
 pub use scene::{LoadedScene, Scene, SceneError};
 pub use simulator::{SimFrame, Simulator};
