@@ -85,26 +85,11 @@ fn run_accuracy(args: AccuracyArgs) -> Result<()> {
         Some(p) => Calibration::load(p)?,
         None => Calibration::from_ron(EXAMPLE_CALIB, Path::new("calib/example-waf.ron"))?,
     };
-    let config = ViewConfig::default();
-    if let Some(names) = &args.views {
-        let known: Vec<&str> = config.views.iter().map(|v| v.name()).collect();
-        if let Some(bad) = names.iter().find(|n| !known.contains(&n.as_str())) {
-            bail!(
-                "--views {bad}: no such view in the default set ({})",
-                known.join(", ")
-            );
-        }
-    }
-    let views: Vec<_> = config
-        .views
-        .iter()
-        .filter(|v| {
-            args.views
-                .as_ref()
-                .is_none_or(|names| names.iter().any(|n| n == v.name()))
-        })
-        .cloned()
-        .collect();
+    let config = match &args.views {
+        None => ViewConfig::default(),
+        Some(names) => fovea::config::select_views(&ViewConfig::default(), names)?,
+    };
+    let views: Vec<_> = config.views.clone();
     let python = if args.no_python {
         None
     } else {
