@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup-system.sh
+scripts/setup-python.sh
 cargo fmt --check
 cargo clippy --all-targets -- -D warnings
 # Every feature CI can build: `opencv` (Debian's OpenCV 4.6, for `fovea bench accuracy`) is

@@ -2,9 +2,10 @@
 //! through the protobuf schema in the file (as Foxglove does), gives back the same frames,
 //! and Pillow decodes the MJPEG frames to (within JPEG rounding) the same pixels.
 //!
-//! Needs `python3` with `venv` (scripts/setup-system.sh installs both) and PyPI; the
-//! packages go into a venv under the target directory. Skips, saying so, only when
-//! `python3` is absent.
+//! Needs the venv `scripts/setup-python.sh` builds (python3 with the PyPI packages pinned
+//! in tests/python/requirements.txt, under `target/py-venv`; `scripts/test.sh` runs it
+//! first), or `FOVEA_PYTHON` naming an interpreter that has them. Fails, naming the setup
+//! command, when neither is there: a missing interpreter is not a pass.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -16,60 +17,39 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-const PACKAGES: &[&str] = &[
-    "mcap>=1.2,<2",
-    "mcap-protobuf-support>=0.5,<1",
-    "protobuf>=4.25",
-    "pillow>=10",
-];
+const SETUP: &str = "scripts/setup-python.sh";
 
-fn venv_python() -> Option<PathBuf> {
-    let python = which("python3")?;
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("py-venv-mcap");
-    let py = venv.join("bin/python");
-    let marker = venv.join(".fovea-installed");
-    if !marker.exists() {
-        let ok = Command::new(&python)
-            .args(["-m", "venv", "--clear"])
-            .arg(&venv)
-            .status()
-            .expect("running python3 -m venv")
-            .success();
-        assert!(
-            ok,
-            "python3 -m venv failed (is python3-venv installed? scripts/setup-system.sh)"
-        );
-        let ok = Command::new(&py)
-            .args([
-                "-m",
-                "pip",
-                "install",
-                "--quiet",
-                "--disable-pip-version-check",
-            ])
-            .args(PACKAGES)
-            .status()
-            .expect("running pip")
-            .success();
-        assert!(ok, "pip install {PACKAGES:?} failed");
-        std::fs::write(&marker, PACKAGES.join("\n")).unwrap();
-    }
-    Some(py)
-}
-
-fn which(name: &str) -> Option<PathBuf> {
-    let path = std::env::var_os("PATH")?;
-    std::env::split_paths(&path)
-        .map(|d| d.join(name))
-        .find(|p| p.is_file())
+/// The interpreter with the packages, or a panic that says how to get it.
+fn venv_python() -> PathBuf {
+    let py = match std::env::var_os("FOVEA_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .parent()
+            .expect("the target directory")
+            .join("py-venv/bin/python"),
+    };
+    assert!(
+        py.exists(),
+        "{} not found: run {SETUP} (it builds the venv this test needs; or set FOVEA_PYTHON)",
+        py.display()
+    );
+    let check = Command::new(&py)
+        .args(["-c", "import mcap, mcap_protobuf, PIL"])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run {SETUP}", py.display()));
+    assert!(
+        check.status.success(),
+        "{} lacks the packages of tests/python/requirements.txt (mcap, mcap-protobuf-support, \
+         Pillow): run {SETUP}\n{}",
+        py.display(),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    py
 }
 
 #[test]
 fn the_pypi_mcap_reader_decodes_our_recordings_to_the_same_frames() {
-    let Some(py) = venv_python() else {
-        eprintln!("SKIPPED: python3 not found; the independent MCAP reader check did not run");
-        return;
-    };
+    let py = venv_python();
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_python");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();

@@ -214,7 +214,7 @@ fn a_killed_recorder_loses_at_most_a_second() {
         let f = src.next_frame(&pool, Duration::ZERO).unwrap();
         let newest_ns = f.arrival_unix_ns;
         rec.write_frame(id, &f).unwrap();
-        std::fs::copy(&path, &copy).unwrap();
+        std::fs::copy(rec.file_being_written(), &copy).unwrap();
         let (got, r) = read_all(&copy);
         assert!(!matches!(r.end(), Some(ReadEnd::Complete)));
         // Every frame older than one second (plus one frame interval) survives.

@@ -3,7 +3,9 @@
 use super::camera_args::CameraArgs;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fovea::record::{record_from, Compression, Limit, RecorderOptions, RunEnd};
+use fovea::record::{
+    ensure_not_input, record_from, Compression, Limit, RecordStatus, RecorderOptions, RunEnd,
+};
 use fovea::source::v4l2::CaptureConfig;
 use fovea::source::{self, OpenOptions, SourceSpec};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -37,6 +39,9 @@ pub struct RecordArgs {
     /// Chunk compression: zstd, lz4 or none.
     #[arg(long, default_value = "zstd")]
     compression: String,
+    /// Print what was recorded as JSON on stdout.
+    #[arg(long)]
+    json: bool,
 }
 
 fn capture_config(args: &RecordArgs) -> Result<CaptureConfig> {
@@ -63,6 +68,9 @@ pub fn run(args: RecordArgs) -> Result<()> {
         (None, Some(s)) => bail!("--seconds {s}: must be a positive number"),
         (None, None) => bail!("give --frames N or --seconds S"),
     };
+    if let SourceSpec::Replay(input) = &args.source {
+        ensure_not_input(&args.out, input)?;
+    }
     let cfg = capture_config(&args)?;
     let options = OpenOptions {
         v4l2: cfg.clone(),
@@ -140,8 +148,24 @@ pub fn run(args: RecordArgs) -> Result<()> {
             RunEnd::Interrupted => "; interrupted".into(),
             RunEnd::EndOfStream => "; source ended".into(),
             RunEnd::SourceFailed(e) => format!("; stopped: {e}"),
+            RunEnd::WriteFailed(_) => "; writing failed".into(),
         }
     );
+    if args.json {
+        super::print_json(&run)?;
+    }
+    if let RecordStatus::Partial {
+        error,
+        readable_frames,
+    } = &run.status
+    {
+        bail!(
+            "recording {} is partial: {error}; it holds {readable_frames} readable frame(s) \
+             of the {} written",
+            args.out.display(),
+            run.frames
+        );
+    }
     if let RunEnd::SourceFailed(e) = run.end {
         bail!(
             "source failed after {} frames (file is complete up to there): {e}",

@@ -1,10 +1,12 @@
-//! `fovea recording info | export`.
+//! `fovea recording info | export | damage`.
 
 use super::{print_json, print_out, table};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use fovea::frame::{Decoder, FramePool, OutputFormat, PixelFormat};
-use fovea::record::{scan, ReadEnd, RecordingReader};
+use fovea::record::{
+    check_frame, damage_trial, safe_file_name, scan, ReadEnd, RecordingReader, MAX_FRAME_PIXELS,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -15,6 +17,31 @@ pub enum RecordingCommand {
     Info(InfoArgs),
     /// Write frames as PNG images.
     Export(ExportArgs),
+    /// The recovery figure: zero random blocks of a copy of a recording and count the
+    /// frames still read against the frames the damage touched (the file itself is not
+    /// changed).
+    Damage(DamageArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct DamageArgs {
+    /// The MCAP file (only read).
+    file: PathBuf,
+    /// Blocks to zero per trial.
+    #[arg(long, default_value_t = 1)]
+    blocks: usize,
+    /// Block size, bytes.
+    #[arg(long, default_value_t = 4096)]
+    block_size: u64,
+    /// Trials (seeds SEED, SEED+1, …).
+    #[arg(long, default_value_t = 10)]
+    trials: u64,
+    /// First seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Debug, Args)]
@@ -48,6 +75,7 @@ pub fn run(cmd: RecordingCommand) -> Result<()> {
     match cmd {
         RecordingCommand::Info(a) => info(a),
         RecordingCommand::Export(a) => export(a),
+        RecordingCommand::Damage(a) => damage(a),
     }
 }
 
@@ -74,10 +102,22 @@ fn info(args: InfoArgs) -> Result<()> {
         stats.streams.len(),
         stats.end
     );
-    if stats.skipped_chunks > 0 || stats.skipped_messages > 0 {
+    if stats.skipped_chunks > 0 || stats.skipped_messages > 0 || stats.crc_failed_chunks > 0 {
         out.push_str(&format!(
-            "skipped {} corrupt chunk(s), {} undecodable message(s)\n",
-            stats.skipped_chunks, stats.skipped_messages
+            "lost {} corrupt chunk(s); kept the well-framed frames of {} chunk(s) whose CRC \
+             fails (column crc_failed); skipped {} undecodable message(s)\n",
+            stats.skipped_chunks, stats.crc_failed_chunks, stats.skipped_messages
+        ));
+    }
+    for d in &stats.damage {
+        out.push_str(&format!(
+            "damage at byte {}: {}; {}\n",
+            d.offset,
+            d.reason,
+            match d.resumed_at {
+                Some(r) => format!("read on from byte {r}"),
+                None => "nothing readable after it".into(),
+            }
         ));
     }
     let mut rows = vec![[
@@ -87,6 +127,7 @@ fn info(args: InfoArgs) -> Result<()> {
         "duration_s",
         "fps",
         "gaps",
+        "crc_failed",
         "device",
     ]
     .iter()
@@ -106,6 +147,7 @@ fn info(args: InfoArgs) -> Result<()> {
             format!("{d:.3}"),
             fps,
             s.gaps.to_string(),
+            s.crc_failed.to_string(),
             s.info.device.clone(),
         ]);
     }
@@ -115,10 +157,10 @@ fn info(args: InfoArgs) -> Result<()> {
 
 fn export(args: ExportArgs) -> Result<()> {
     let every = args.every.max(1);
-    std::fs::create_dir_all(&args.out_dir)
-        .with_context(|| format!("creating {}", args.out_dir.display()))?;
     let mut reader = RecordingReader::open(&args.file)
         .with_context(|| format!("opening {}", args.file.display()))?;
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("creating {}", args.out_dir.display()))?;
     let pool = FramePool::new(2);
     let mut decoder = Decoder::new();
     let mut pixels = Vec::new();
@@ -151,19 +193,52 @@ fn export(args: ExportArgs) -> Result<()> {
         } else {
             OutputFormat::Rgb8
         };
+        // The header is checked against the data and the size limit before the output is
+        // sized by it (the reader checks too; this keeps the allocation's guard in sight).
+        if let Err(e) = check_frame(&f.format, f.bytes().len()) {
+            corrupt += 1;
+            tracing::warn!(
+                "{} frame {}: {e} (limit {MAX_FRAME_PIXELS} pixels)",
+                info.name,
+                f.sequence
+            );
+            continue;
+        }
         pixels.resize(out.len(f.format.width, f.format.height), 0);
         if let Err(e) = decoder.decode_into(&f.format, f.bytes(), out, &mut pixels) {
             corrupt += 1;
             tracing::warn!("{} frame {}: {e}", info.name, f.sequence);
             continue;
         }
-        let path = args
-            .out_dir
-            .join(format!("{}_{:08}.png", info.name, f.sequence));
-        write_png(&path, f.format.width, f.format.height, out, &pixels)?;
+        // Stream names come from the file: never let one name a path outside --out-dir.
+        let name = format!("{}_{:08}.png", safe_file_name(&info.name), f.sequence);
+        write_png(
+            &args.out_dir,
+            &name,
+            f.format.width,
+            f.format.height,
+            out,
+            &pixels,
+        )?;
         written += 1;
     }
     bar.finish_and_clear();
+    if let Some(want) = &args.stream {
+        let names: Vec<&str> = (0..reader.stream_count())
+            .filter_map(|i| reader.stream_info(i).map(|(s, _)| s.name.as_str()))
+            .collect();
+        if !names.contains(&want.as_str()) {
+            bail!(
+                "{}: no stream '{want}'; the streams are: {}",
+                args.file.display(),
+                if names.is_empty() {
+                    "none".to_string()
+                } else {
+                    names.join(", ")
+                }
+            );
+        }
+    }
     let end = reader.end().cloned().unwrap_or(ReadEnd::Complete);
     print_out(&format!(
         "wrote {written} PNG file(s) to {}{}; recording {end}\n",
@@ -176,23 +251,113 @@ fn export(args: ExportArgs) -> Result<()> {
     ))
 }
 
-fn write_png(path: &Path, w: u32, h: u32, out: OutputFormat, pixels: &[u8]) -> Result<()> {
-    let file =
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
-    enc.set_color(match out {
-        OutputFormat::Gray8 => png::ColorType::Grayscale,
-        OutputFormat::Rgb8 => png::ColorType::Rgb,
-    });
-    enc.set_depth(png::BitDepth::Eight);
-    let mut writer = enc
-        .write_header()
-        .with_context(|| format!("writing {}", path.display()))?;
-    writer
-        .write_image_data(pixels)
-        .with_context(|| format!("writing {}", path.display()))?;
-    writer
-        .finish()
-        .with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+fn damage(args: DamageArgs) -> Result<()> {
+    let dir = tempdir_near(&args.file)?;
+    let scratch = dir.join("damaged.mcap");
+    let mut trials = Vec::new();
+    for t in 0..args.trials.max(1) {
+        let seed = args.seed.wrapping_add(t);
+        trials.push(
+            damage_trial(&args.file, &scratch, args.blocks, args.block_size, seed)
+                .with_context(|| format!("damage trial {seed} on {}", args.file.display()))?,
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    if args.json {
+        return print_json(&trials);
+    }
+    let mut rows = vec![[
+        "seed",
+        "frames",
+        "touched",
+        "recovered",
+        "flagged",
+        "lost_touched",
+        "lost_untouched",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect::<Vec<_>>()];
+    for t in &trials {
+        rows.push(
+            [
+                t.seed,
+                t.frames,
+                t.touched,
+                t.recovered,
+                t.recovered_flagged,
+                t.lost_touched,
+                t.lost_untouched,
+            ]
+            .iter()
+            .map(|v| v.to_string())
+            .collect(),
+        );
+    }
+    let sum = |f: fn(&fovea::record::DamageTrial) -> u64| trials.iter().map(f).sum::<u64>();
+    print_out(&format!(
+        "{}: {} trial(s), {} zeroed block(s) of {} bytes each\n{}\
+         total: {} of {} frames read back ({} flagged crc_failed); the damage touched {}; \
+         {} untouched frame(s) lost\n",
+        args.file.display(),
+        trials.len(),
+        args.blocks,
+        args.block_size,
+        table(&rows),
+        sum(|t| t.recovered + t.recovered_flagged),
+        sum(|t| t.frames),
+        sum(|t| t.recovered_flagged),
+        sum(|t| t.touched),
+        sum(|t| t.lost_untouched),
+    ))
+}
+
+/// A fresh scratch directory for damaged copies (the system temp dir).
+fn tempdir_near(file: &Path) -> Result<PathBuf> {
+    let stem = file
+        .file_stem()
+        .map(|s| safe_file_name(&s.to_string_lossy()))
+        .unwrap_or_default();
+    let dir = std::env::temp_dir().join(format!("fovea-damage-{}-{stem}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    Ok(dir)
+}
+
+/// Write a PNG as `dir/name`, through a temporary name renamed at the end, so a full disk
+/// never leaves a truncated image under the real name.
+fn write_png(
+    dir: &Path,
+    name: &str,
+    w: u32,
+    h: u32,
+    out: OutputFormat,
+    pixels: &[u8],
+) -> Result<()> {
+    let path = dir.join(name);
+    let part = dir.join(format!(".{name}.part"));
+    let write = || -> Result<()> {
+        let file =
+            std::fs::File::create(&part).with_context(|| format!("creating {}", part.display()))?;
+        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w, h);
+        enc.set_color(match out {
+            OutputFormat::Gray8 => png::ColorType::Grayscale,
+            OutputFormat::Rgb8 => png::ColorType::Rgb,
+        });
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc
+            .write_header()
+            .with_context(|| format!("writing {}", path.display()))?;
+        writer
+            .write_image_data(pixels)
+            .with_context(|| format!("writing {}", path.display()))?;
+        writer
+            .finish()
+            .with_context(|| format!("writing {}", path.display()))?;
+        std::fs::rename(&part, &path).with_context(|| format!("renaming onto {}", path.display()))
+    };
+    let result = write();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&part);
+    }
+    result
 }

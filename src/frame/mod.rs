@@ -16,9 +16,11 @@
 pub mod decode;
 pub mod encode;
 mod pool;
+mod stream;
 
 pub use decode::{decode_into, DecodeError, Decoder, OutputFormat};
 pub use pool::{FramePool, PooledBuf};
+pub use stream::{FrameInterval, SourceStats, StreamInfo};
 
 use serde::{Deserialize, Serialize};
 use std::fmt;

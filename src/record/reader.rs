@@ -1,22 +1,52 @@
-//! The MCAP reader: a linear walk over the file's records that needs no summary, index or
-//! footer, so a file whose recorder was killed reads up to its last complete chunk.
+//! The MCAP reader: a walk over the file's records in file order that needs no summary,
+//! index or footer (a file whose recorder was killed reads up to its last complete chunk),
+//! uses them when they are there, and recovers everything a corrupt file still holds.
+//!
+//! # Recovery
+//! - A record that cannot be framed (unknown opcode, a length shorter than its kind or past
+//!   the end of the data) is skipped by resynchronising: jump to the next chunk the
+//!   summary's ChunkIndex lists, or, without an index, scan forward for the next chunk
+//!   whose length prefix, compression name and records length agree.
+//! - A chunk whose length prefix is corrupt is framed by the index, or by its own records
+//!   length when that fits the file.
+//! - An uncompressed chunk whose CRC fails still yields every message whose framing is
+//!   intact (inside the chunk the walk resynchronises on the next well-framed message),
+//!   each flagged [`RecordedFrame::crc_failed`]. A compressed chunk that no longer
+//!   decompresses, or whose CRC fails, is lost whole: past a corrupt byte a decompressor's
+//!   output is noise that may still look like records.
+//! - Every stretch skipped is listed in [`RecordingReader::damage`].
+//!
+//! # Limits
+//! No allocation is sized by a header beyond the bytes actually present: a record is read
+//! only when its length fits the file and [`MAX_RECORD_BYTES`]; a chunk decompresses into
+//! a buffer that grows with its actual output (and at most [`MAX_RECORD_BYTES`]); raw frames
+//! whose width, height and stride need more bytes than the message holds, or more pixels
+//! than [`super::MAX_FRAME_PIXELS`], are skipped (counted in
+//! [`RecordingReader::skipped_messages`]).
 
+use super::meta::stream_from_metadata;
+use super::parse::{self, op, ChunkBad, PREFIX};
 use super::proto::{self, COMPRESSED_IMAGE, RAW_IMAGE};
-use super::RecordError;
-use crate::frame::{FourCc, Frame, FrameFormat, FramePool, PixelFormat, SequenceTracker};
-use crate::source::{FrameInterval, StreamInfo};
-use mcap::records::{op, Record};
+use super::{check_frame, RecordError};
+use crate::frame::{
+    FourCc, Frame, FrameFormat, FramePool, PixelFormat, SequenceTracker, StreamInfo,
+};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::fs::File;
-use std::io::{BufReader, Read, Seek, SeekFrom};
-use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::ops::Range;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 /// Largest record (and decompressed chunk) the reader will load: a corrupt length must
 /// not allocate the moon. fovea closes chunks at 4 MiB, so only a single frame bigger
 /// than 256 MiB (beyond 8K RGB) would exceed it.
-const MAX_RECORD_BYTES: u64 = 256 << 20;
+pub const MAX_RECORD_BYTES: u64 = 256 << 20;
+
+/// Bytes scanned per read while resynchronising.
+const SCAN_WINDOW: usize = 1 << 20;
+/// Bytes of a chunk's head needed to judge it (prefix, fixed fields, "zstd").
+const CHUNK_HEAD: usize = 64;
 
 /// How reading a recording ended.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -89,6 +119,18 @@ impl std::fmt::Display for ReadEnd {
     }
 }
 
+/// Where a frame lies in the file (what the damage figure of `fovea recording damage`
+/// compares against).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct FrameLocation {
+    /// Byte range of the top-level record that holds the frame: its chunk, or the message
+    /// itself when it is outside any chunk.
+    pub record: Range<u64>,
+    /// Byte range of the message record itself, when its bytes are in the file as is
+    /// (uncompressed chunks and messages outside chunks).
+    pub message: Option<Range<u64>>,
+}
+
 /// A frame read from a recording, with the index of its stream.
 #[derive(Debug)]
 pub struct RecordedFrame {
@@ -96,6 +138,22 @@ pub struct RecordedFrame {
     pub stream: usize,
     /// The frame as recorded.
     pub frame: Frame,
+    /// The frame came from a chunk whose CRC failed: its framing is intact, its pixels may
+    /// not be.
+    pub crc_failed: bool,
+    /// Where it was in the file.
+    pub location: FrameLocation,
+}
+
+/// A stretch of a recording the reader could not use, or had to frame by other means.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Damage {
+    /// Offset of the bad record.
+    pub offset: u64,
+    /// Where reading went on; `None` when nothing readable followed.
+    pub resumed_at: Option<u64>,
+    /// What was wrong and what the reader did.
+    pub reason: String,
 }
 
 struct Channel {
@@ -111,17 +169,30 @@ struct Stream {
 
 struct Pending {
     channel: u16,
-    header: mcap::records::MessageHeader,
-    data: Vec<u8>,
+    head: parse::MessageHead,
+    /// The message data within `RecordingReader::recs`.
+    data: Range<usize>,
+    crc_failed: bool,
+    location: FrameLocation,
 }
 
 /// Reads frames from an MCAP recording in file order.
 pub struct RecordingReader {
     path: PathBuf,
-    file: BufReader<File>,
+    file: File,
     file_len: u64,
     pos: u64,
+    /// Start of the summary (from a sound footer), else the file length.
+    data_end: u64,
+    /// Offset of a sound footer at the end of the file.
+    footer_at: Option<u64>,
+    /// Chunks the summary lists: (record offset, record length), sorted.
+    index: Vec<(u64, u64)>,
     body: Vec<u8>,
+    /// The records the pending messages point into.
+    recs: Vec<u8>,
+    unz: Vec<u8>,
+    scan: Vec<u8>,
     schemas: HashMap<u16, String>,
     channels: HashMap<u16, Channel>,
     streams: Vec<Stream>,
@@ -130,7 +201,9 @@ pub struct RecordingReader {
     end: Option<ReadEnd>,
     after_data_end: bool,
     skipped_chunks: u64,
+    crc_failed_chunks: u64,
     skipped_messages: u64,
+    damage: Vec<Damage>,
 }
 
 impl std::fmt::Debug for RecordingReader {
@@ -144,7 +217,8 @@ impl std::fmt::Debug for RecordingReader {
 }
 
 impl RecordingReader {
-    /// Open `path` and check it is MCAP.
+    /// Open `path` and check it is MCAP; reads the summary (chunk index, channels) when the
+    /// file ends with a sound footer.
     pub fn open(path: &Path) -> Result<RecordingReader, RecordError> {
         let io = |op| {
             let path = path.to_path_buf();
@@ -152,16 +226,42 @@ impl RecordingReader {
         };
         let file = File::open(path).map_err(io("open"))?;
         let file_len = file.metadata().map_err(io("stat"))?.len();
-        let mut file = BufReader::with_capacity(1 << 20, file);
-        let mut magic = [0u8; 8];
-        let mut got = 0;
-        while got < 8 {
-            match file.read(&mut magic[got..]).map_err(io("read"))? {
-                0 => break,
-                n => got += n,
-            }
-        }
-        if got < 8 || magic != mcap::MAGIC {
+        let mut r = RecordingReader {
+            path: path.to_path_buf(),
+            file,
+            file_len,
+            pos: 8,
+            data_end: file_len,
+            footer_at: None,
+            index: Vec::new(),
+            body: Vec::new(),
+            recs: Vec::new(),
+            unz: Vec::new(),
+            scan: Vec::new(),
+            schemas: HashMap::new(),
+            channels: HashMap::new(),
+            streams: Vec::new(),
+            pending: VecDeque::new(),
+            metadata: Vec::new(),
+            end: None,
+            after_data_end: false,
+            skipped_chunks: 0,
+            crc_failed_chunks: 0,
+            skipped_messages: 0,
+            damage: Vec::new(),
+        };
+        let mut magic = Vec::new();
+        let got = r.read_into(0, 8, &mut magic)?;
+        let mut tail = Vec::new();
+        r.read_into(file_len.saturating_sub(8), 8, &mut tail)?;
+        if got == 8 && magic[..] != *mcap::MAGIC && file_len >= 16 && tail[..] == *mcap::MAGIC {
+            // The head is damaged but the file ends like MCAP: read what is left.
+            r.damage.push(Damage {
+                offset: 0,
+                resumed_at: Some(8),
+                reason: "wrong magic bytes at the start; the file ends with MCAP's".into(),
+            });
+        } else if got < 8 || magic[..] != *mcap::MAGIC {
             return Err(RecordError::NotMcap {
                 path: path.to_path_buf(),
                 reason: if got < 8 {
@@ -171,39 +271,19 @@ impl RecordingReader {
                 },
             });
         }
-        Ok(RecordingReader {
-            path: path.to_path_buf(),
-            file,
-            file_len,
-            pos: 8,
-            body: Vec::new(),
-            schemas: HashMap::new(),
-            channels: HashMap::new(),
-            streams: Vec::new(),
-            pending: VecDeque::new(),
-            metadata: Vec::new(),
-            end: None,
-            after_data_end: false,
-            skipped_chunks: 0,
-            skipped_messages: 0,
-        })
+        r.read_summary()?;
+        Ok(r)
     }
 
-    /// Go back to the first record (for looping replays). Streams seen so far are kept, and
-    /// sequence extension restarts.
+    /// Go back to the first record (for looping replays). Streams seen so far are kept,
+    /// sequence extension restarts, and the damage list starts again.
     pub fn rewind(&mut self) -> Result<(), RecordError> {
-        self.file
-            .seek(SeekFrom::Start(8))
-            .map_err(|source| RecordError::Io {
-                path: self.path.clone(),
-                op: "seek",
-                source,
-            })?;
         self.pos = 8;
         self.pending.clear();
         self.end = None;
         self.after_data_end = false;
         self.metadata.clear();
+        self.damage.clear();
         for s in &mut self.streams {
             s.seq = SequenceTracker::new();
         }
@@ -225,7 +305,7 @@ impl RecordingReader {
         self.pos
     }
 
-    /// Streams seen so far.
+    /// Streams seen so far (every stream, when the file has a summary).
     pub fn stream_count(&self) -> usize {
         self.streams.len()
     }
@@ -249,14 +329,30 @@ impl RecordingReader {
         self.end.as_ref()
     }
 
-    /// Chunks skipped as corrupt (bad CRC, failed decompression).
+    /// Chunks lost whole (failed decompression, unparseable header).
     pub fn skipped_chunks(&self) -> u64 {
         self.skipped_chunks
     }
 
-    /// Messages skipped (undecodable, or on channels that are not camera images).
+    /// Chunks whose CRC failed but whose well-framed messages were kept (flagged).
+    pub fn crc_failed_chunks(&self) -> u64 {
+        self.crc_failed_chunks
+    }
+
+    /// Messages skipped (undecodable, inconsistent with their size, or on channels that
+    /// are not camera images).
     pub fn skipped_messages(&self) -> u64 {
         self.skipped_messages
+    }
+
+    /// Every stretch of the file skipped or framed by other means so far.
+    pub fn damage(&self) -> &[Damage] {
+        &self.damage
+    }
+
+    /// Whether the file has a summary with a chunk index (used to relocate chunks).
+    pub fn has_chunk_index(&self) -> bool {
+        !self.index.is_empty()
     }
 
     /// Metadata records read so far.
@@ -269,7 +365,7 @@ impl RecordingReader {
     pub fn next_frame(&mut self, pool: &FramePool) -> Result<Option<RecordedFrame>, RecordError> {
         loop {
             while let Some(p) = self.pending.pop_front() {
-                if let Some(frame) = self.frame_from(&p, pool) {
+                if let Some(frame) = self.frame_from(p, pool) {
                     return Ok(Some(frame));
                 }
             }
@@ -280,13 +376,14 @@ impl RecordingReader {
         }
     }
 
-    fn frame_from(&mut self, p: &Pending, pool: &FramePool) -> Option<RecordedFrame> {
+    fn frame_from(&mut self, p: Pending, pool: &FramePool) -> Option<RecordedFrame> {
         let Some(stream) = self.channels.get(&p.channel).and_then(|c| c.stream) else {
             self.skipped_messages += 1;
             return None;
         };
+        let msg = self.recs.get(p.data.clone())?;
         let s = &mut self.streams[stream];
-        let Ok((h, range)) = proto::decode_image(&p.data, s.compressed) else {
+        let Ok((h, range)) = proto::decode_image(msg, s.compressed) else {
             self.skipped_messages += 1;
             return None;
         };
@@ -312,16 +409,24 @@ impl RecordingReader {
                 stride: h.step,
             }
         };
-        let (sequence, _) = s.seq.observe(p.header.sequence);
+        let data = &msg[range];
+        if let Err(e) = check_frame(&format, data.len()) {
+            tracing::debug!("{}: skipping frame: {e}", self.path.display());
+            self.skipped_messages += 1;
+            return None;
+        }
+        let (sequence, _) = s.seq.observe(p.head.sequence);
         Some(RecordedFrame {
             stream,
             frame: Frame {
                 sequence,
-                timestamp_ns: p.header.publish_time,
-                arrival_unix_ns: p.header.log_time,
+                timestamp_ns: p.head.publish_time,
+                arrival_unix_ns: p.head.log_time,
                 format,
-                data: pool.copy_from(&p.data[range]),
+                data: pool.copy_from(data),
             },
+            crc_failed: p.crc_failed,
+            location: p.location,
         })
     }
 
@@ -331,13 +436,14 @@ impl RecordingReader {
         }
     }
 
-    fn read_exact_or_count(&mut self, buf_len: usize) -> Result<usize, RecordError> {
-        // Read up to buf_len bytes into self.body; returns how many arrived.
-        self.body.clear();
-        self.body.resize(buf_len, 0);
+    /// Read up to `len` bytes at `at` into `buf` (replacing its contents); how many arrived.
+    /// Callers bound `len` by the file length first.
+    fn read_into(&self, at: u64, len: usize, buf: &mut Vec<u8>) -> Result<usize, RecordError> {
+        buf.clear();
+        buf.resize(len, 0);
         let mut got = 0;
-        while got < buf_len {
-            match self.file.read(&mut self.body[got..]) {
+        while got < len {
+            match self.file.read_at(&mut buf[got..], at + got as u64) {
                 Ok(0) => break,
                 Ok(n) => got += n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
@@ -350,225 +456,561 @@ impl RecordingReader {
                 }
             }
         }
+        buf.truncate(got);
         Ok(got)
+    }
+
+    /// Read the footer and summary, if the file ends with a sound one: the chunk index,
+    /// schemas and channels. A missing or corrupt summary is not an error (the walk needs
+    /// none); it only means no index.
+    fn read_summary(&mut self) -> Result<(), RecordError> {
+        let footer_len = (PREFIX + 20) as u64;
+        let Some(at) = self
+            .file_len
+            .checked_sub(footer_len + 8)
+            .filter(|&a| a >= 8)
+        else {
+            return Ok(());
+        };
+        let mut tail = Vec::new();
+        self.read_into(at, (footer_len + 8) as usize, &mut tail)?;
+        if tail.len() as u64 != footer_len + 8
+            || tail[footer_len as usize..] != *mcap::MAGIC
+            || tail[0] != op::FOOTER
+            || tail[1..PREFIX] != 20u64.to_le_bytes()
+        {
+            return Ok(());
+        }
+        let Ok((summary_start, _, crc)) = parse::footer(&tail[PREFIX..PREFIX + 20]) else {
+            return Ok(());
+        };
+        self.footer_at = Some(at);
+        self.data_end = at;
+        if summary_start == 0 || summary_start < 8 || summary_start > at {
+            return Ok(());
+        }
+        let len = at - summary_start;
+        if len > MAX_RECORD_BYTES {
+            return Ok(());
+        }
+        let mut summary = Vec::new();
+        self.read_into(summary_start, len as usize, &mut summary)?;
+        if crc != 0 {
+            let mut h = crc32fast::Hasher::new();
+            h.update(&summary);
+            h.update(&tail[..PREFIX + 16]);
+            if h.finalize() != crc {
+                self.damage.push(Damage {
+                    offset: summary_start,
+                    resumed_at: Some(summary_start),
+                    reason: "summary CRC fails: its chunk index is not used".into(),
+                });
+                return Ok(());
+            }
+        }
+        self.data_end = summary_start;
+        let mut i = 0;
+        while let Some(r) = parse::frame_at(&summary, i) {
+            i = r.at + PREFIX + r.body.len();
+            match r.opcode {
+                op::SCHEMA | op::CHANNEL => self.data_record(r.opcode, r.body, false),
+                op::CHUNK_INDEX => {
+                    if let Ok((at, len)) = parse::chunk_index(r.body) {
+                        let fits = at >= 8
+                            && len >= (PREFIX + parse::CHUNK_FIXED) as u64
+                            && at.checked_add(len).is_some_and(|e| e <= summary_start);
+                        if fits {
+                            self.index.push((at, len));
+                        }
+                    }
+                }
+                _ => {}
+            }
+        }
+        self.index.sort_unstable();
+        self.index.dedup_by_key(|e| e.0);
+        Ok(())
     }
 
     /// Read and handle one top-level record; sets `end` when there are no more.
     fn read_record(&mut self) -> Result<(), RecordError> {
-        let offset = self.pos;
-        let got = self.read_exact_or_count(9)?;
-        if got == 0 {
-            self.finish_with(ReadEnd::NoFooter { offset });
+        let at = self.pos;
+        if self.footer_at.is_some() && at >= self.data_end {
+            // The summary repeats the data section; the footer was checked on open.
+            self.pos = self.file_len;
+            self.finish_with(ReadEnd::Complete);
             return Ok(());
         }
-        if got < 9 {
-            let opcode = self.body.first().copied();
+        let mut head = std::mem::take(&mut self.body);
+        let got = self.read_into(at, PREFIX, &mut head)?;
+        let (mut opcode, len) = match head.get(..PREFIX) {
+            Some(h) => {
+                let mut l = [0u8; 8];
+                l.copy_from_slice(&h[1..]);
+                (h[0], u64::from_le_bytes(l))
+            }
+            None => (head.first().copied().unwrap_or(0), 0),
+        };
+        self.body = head;
+        if got == 0 {
+            self.finish_with(ReadEnd::NoFooter { offset: at });
+            return Ok(());
+        }
+        if got < PREFIX {
             self.finish_with(ReadEnd::Truncated {
-                offset,
-                opcode,
-                needed: 9,
+                offset: at,
+                opcode: Some(opcode),
+                needed: PREFIX as u64,
                 available: got as u64,
             });
             return Ok(());
         }
-        let opcode = self.body[0];
-        let mut len_bytes = [0u8; 8];
-        len_bytes.copy_from_slice(&self.body[1..9]);
-        let len = u64::from_le_bytes(len_bytes);
-        let remaining = self.file_len.saturating_sub(offset + 9);
-        if len > remaining {
-            self.finish_with(ReadEnd::Truncated {
-                offset,
+        let mut len = len;
+        let indexed = self
+            .index
+            .binary_search_by_key(&at, |e| e.0)
+            .ok()
+            .and_then(|i| self.index.get(i))
+            .map(|e| e.1 - PREFIX as u64);
+        if let Some(true_len) = indexed {
+            if opcode != op::CHUNK || len != true_len {
+                self.damage.push(Damage {
+                    offset: at,
+                    resumed_at: Some(at),
+                    reason: format!(
+                        "chunk prefix corrupt (opcode 0x{opcode:02x}, length {len}); \
+                         framed by the chunk index ({true_len} bytes)"
+                    ),
+                });
+                opcode = op::CHUNK;
+                len = true_len;
+            }
+        }
+        let room = self.data_end.saturating_sub(at + PREFIX as u64);
+        let bad = match parse::min_body(opcode) {
+            None => Some(format!("unknown opcode 0x{opcode:02x}")),
+            Some(min) if len < min => Some(format!(
+                "length {len} is shorter than any 0x{opcode:02x} record"
+            )),
+            Some(_) => None,
+        };
+        if let Some(reason) = bad {
+            return self.resync_after(at, reason, None);
+        }
+        if len > room {
+            // A cut file, or a corrupt length: a sound record further on tells them apart.
+            let truncated = ReadEnd::Truncated {
+                offset: at,
                 opcode: Some(opcode),
-                needed: len.saturating_add(9),
-                available: remaining + 9,
-            });
-            return Ok(());
+                needed: len.saturating_add(PREFIX as u64),
+                available: room + PREFIX as u64,
+            };
+            let reason = format!("record length {len} runs past the end of the data ({room})");
+            return self.resync_after(at, reason, Some(truncated));
         }
         if len > MAX_RECORD_BYTES {
-            self.finish_with(ReadEnd::Corrupt {
-                offset,
-                reason: format!("record length {len} is implausible"),
-            });
-            return Ok(());
+            let reason = format!("record length {len} is above the {MAX_RECORD_BYTES}-byte limit");
+            return self.resync_after(at, reason, None);
         }
-        let got = self.read_exact_or_count(len as usize)?;
+        let mut body = std::mem::take(&mut self.body);
+        let got = self.read_into(at + PREFIX as u64, len as usize, &mut body)?;
+        self.body = body;
         if (got as u64) < len {
             // The file shrank under us.
             self.finish_with(ReadEnd::Truncated {
-                offset,
+                offset: at,
                 opcode: Some(opcode),
-                needed: len + 9,
-                available: got as u64 + 9,
+                needed: len + PREFIX as u64,
+                available: got as u64 + PREFIX as u64,
             });
             return Ok(());
         }
-        self.pos = offset + 9 + len;
-        let body = std::mem::take(&mut self.body);
-        let result = self.handle(opcode, &body, offset);
-        self.body = body;
-        result
+        self.pos = at + PREFIX as u64 + len;
+        match opcode {
+            op::FOOTER => {
+                let mut magic = Vec::new();
+                let got = self.read_into(self.pos, 8, &mut magic)?;
+                if got == 8 && magic[..] == *mcap::MAGIC {
+                    self.pos += 8;
+                    self.finish_with(ReadEnd::Complete);
+                } else {
+                    self.finish_with(ReadEnd::Truncated {
+                        offset: self.pos,
+                        opcode: None,
+                        needed: 8,
+                        available: got as u64,
+                    });
+                }
+                Ok(())
+            }
+            // Summary section: everything in it repeats the data section.
+            _ if self.after_data_end => Ok(()),
+            op::CHUNK => self.chunk(at, room, indexed.is_some()),
+            op::DATA_END => {
+                self.after_data_end = true;
+                Ok(())
+            }
+            op::MESSAGE => {
+                let body = std::mem::take(&mut self.body);
+                self.body = std::mem::replace(&mut self.recs, body);
+                let end = self.pos;
+                self.message(0, at..end, Some(at..end), false);
+                Ok(())
+            }
+            _ => {
+                let body = std::mem::take(&mut self.body);
+                self.data_record(opcode, &body, false);
+                self.body = body;
+                Ok(())
+            }
+        }
     }
 
-    fn handle(&mut self, opcode: u8, body: &[u8], offset: u64) -> Result<(), RecordError> {
-        if opcode == op::FOOTER {
-            // The closing magic follows the footer.
-            let got = self.read_exact_or_count(8)?;
-            if got == 8 && self.body[..8] == *mcap::MAGIC {
-                self.pos += 8;
-                self.finish_with(ReadEnd::Complete);
-            } else {
-                self.finish_with(ReadEnd::Truncated {
-                    offset: self.pos,
-                    opcode: None,
-                    needed: 8,
-                    available: got as u64,
-                });
-            }
-            return Ok(());
-        }
-        if self.after_data_end {
-            // Summary section: everything in it repeats the data section.
-            return Ok(());
-        }
-        // The mcap crate can panic (capacity overflow) on corrupt lengths: a bad file must
-        // not take the process down, so its parsing runs under catch_unwind.
-        let parsed = catch_unwind(AssertUnwindSafe(|| parse_checked(opcode, body)));
-        let record = match parsed {
-            Ok(Ok(r)) => r,
-            Ok(Err(reason)) => {
-                self.skip(opcode, offset, &reason);
-                return Ok(());
-            }
-            Err(_) => {
-                self.skip(opcode, offset, "MCAP parser panicked");
-                return Ok(());
-            }
+    /// Queue the Message record whose body starts at `at` in `recs`.
+    fn message(
+        &mut self,
+        at: usize,
+        record: Range<u64>,
+        message: Option<Range<u64>>,
+        crc_failed: bool,
+    ) -> bool {
+        let Some(body) = self.recs.get(at..) else {
+            return false;
         };
-        match record {
-            Parsed::Chunk(records) => {
-                for r in records {
-                    self.handle_data_record(r);
+        let Ok(head) = parse::message(body) else {
+            self.skipped_messages += 1;
+            return false;
+        };
+        let end = match &message {
+            Some(m) => at + (m.end - m.start) as usize - PREFIX,
+            None => self.recs.len(),
+        };
+        self.pending.push_back(Pending {
+            channel: head.channel,
+            head,
+            data: at + parse::MESSAGE_FIXED..end,
+            crc_failed,
+            location: FrameLocation { record, message },
+        });
+        true
+    }
+
+    /// Skip the bad record at `at`: go on at the next sound chunk, or end the walk.
+    fn resync_after(
+        &mut self,
+        at: u64,
+        reason: String,
+        truncated: Option<ReadEnd>,
+    ) -> Result<(), RecordError> {
+        if let Some(next) = self.resync(at + 1)? {
+            self.damage.push(Damage {
+                offset: at,
+                resumed_at: Some(next),
+                reason,
+            });
+            self.pos = next;
+            return Ok(());
+        }
+        if self.footer_at.is_some() {
+            // The file is complete: what lies between here and the summary is lost.
+            self.damage.push(Damage {
+                offset: at,
+                resumed_at: Some(self.data_end),
+                reason,
+            });
+            self.pos = self.data_end;
+            return Ok(());
+        }
+        self.damage.push(Damage {
+            offset: at,
+            resumed_at: None,
+            reason: reason.clone(),
+        });
+        self.finish_with(truncated.unwrap_or(ReadEnd::Corrupt { offset: at, reason }));
+        Ok(())
+    }
+
+    /// The offset of the next sound chunk at or after `from` (the next one the index lists,
+    /// or one found by scanning), or `None`.
+    fn resync(&mut self, from: u64) -> Result<Option<u64>, RecordError> {
+        if !self.index.is_empty() {
+            return Ok(self.index.iter().find(|e| e.0 >= from).map(|e| e.0));
+        }
+        let end = self.data_end;
+        let mut scan = std::mem::take(&mut self.scan);
+        let mut head = Vec::new();
+        let mut w = from;
+        let mut found = None;
+        'windows: while w < end {
+            let n = self.read_into(w, SCAN_WINDOW.min((end - w) as usize), &mut scan)?;
+            if n == 0 {
+                break;
+            }
+            for (i, &b) in scan.iter().enumerate() {
+                if b != op::CHUNK {
+                    continue;
+                }
+                let c = w + i as u64;
+                let h = match scan.get(i..i + CHUNK_HEAD) {
+                    Some(h) => h,
+                    None => {
+                        self.read_into(c, CHUNK_HEAD, &mut head)?;
+                        &head[..]
+                    }
+                };
+                let max = MAX_RECORD_BYTES.min(end.saturating_sub(c + PREFIX as u64));
+                if parse::plausible_chunk_head(h, max) {
+                    found = Some(c);
+                    break 'windows;
                 }
             }
-            Parsed::Other(Record::DataEnd(_)) => self.after_data_end = true,
-            Parsed::Other(other) => self.handle_data_record(other),
+            w += n as u64;
+        }
+        self.scan = scan;
+        Ok(found)
+    }
+
+    /// Handle the chunk whose body is in `self.body` (record at `at`; `room` bytes of data
+    /// follow its prefix).
+    fn chunk(&mut self, at: u64, room: u64, indexed: bool) -> Result<(), RecordError> {
+        let mut body = std::mem::take(&mut self.body);
+        let mut parsed = parse::chunk(&body).map(|c| c.records_at);
+        if let Err(ChunkBad::Length { true_len }) = parsed {
+            // The length prefix is corrupt but the records length is not: frame by that.
+            if !indexed && true_len <= room && true_len <= MAX_RECORD_BYTES {
+                self.read_into(at + PREFIX as u64, true_len as usize, &mut body)?;
+                parsed = parse::chunk(&body).map(|c| c.records_at);
+                if parsed.is_ok() {
+                    self.pos = at + PREFIX as u64 + true_len;
+                    self.damage.push(Damage {
+                        offset: at,
+                        resumed_at: Some(at),
+                        reason: format!(
+                            "chunk length prefix corrupt; framed by its records length \
+                             ({true_len} bytes)"
+                        ),
+                    });
+                }
+            }
+        }
+        let records_at = match parsed {
+            Ok(r) => r,
+            Err(e) => {
+                self.body = body;
+                self.skipped_chunks += 1;
+                let reason = match e {
+                    ChunkBad::Field(f) => format!("chunk header: {f}"),
+                    ChunkBad::Length { true_len } => {
+                        format!("chunk length prefix and records length ({true_len}) disagree")
+                    }
+                };
+                return self.resync_after(at, reason, None);
+            }
+        };
+        let Ok(c) = parse::chunk(&body) else {
+            self.body = body;
+            return Ok(());
+        };
+        let compressed = !c.compression.is_empty();
+        let mut unz = std::mem::take(&mut self.unz);
+        if compressed {
+            if let Err(reason) = parse::decompress(&c, MAX_RECORD_BYTES, &mut unz) {
+                // The chunk is framed soundly, so the next record follows it.
+                self.skipped_chunks += 1;
+                self.damage.push(Damage {
+                    offset: at,
+                    resumed_at: Some(self.pos),
+                    reason: format!("chunk lost: {reason}"),
+                });
+                self.unz = unz;
+                self.body = body;
+                return Ok(());
+            }
+        }
+        let crc_ok = parse::crc_ok(c.crc, if compressed { &unz } else { c.records });
+        if compressed && !crc_ok {
+            // Past a corrupt byte a decompressor's output is noise that may still look
+            // like records: only an uncompressed chunk's framing can be trusted.
+            self.skipped_chunks += 1;
+            self.damage.push(Damage {
+                offset: at,
+                resumed_at: Some(self.pos),
+                reason: "chunk lost: CRC fails after decompression".into(),
+            });
+            self.unz = unz;
+            self.body = body;
+            return Ok(());
+        }
+        // The pending messages point into `recs`: move the records there.
+        let base = if compressed {
+            self.unz = std::mem::replace(&mut self.recs, unz);
+            self.body = body;
+            0
+        } else {
+            self.unz = unz;
+            self.body = std::mem::replace(&mut self.recs, body);
+            records_at
+        };
+        let record = at..self.pos;
+        let file_base = (!compressed).then_some(at + PREFIX as u64 + records_at as u64);
+        let (kept, broken) = self.walk_chunk(base, record, file_base, !crc_ok);
+        if !crc_ok {
+            self.crc_failed_chunks += 1;
+            self.damage.push(Damage {
+                offset: at,
+                resumed_at: Some(self.pos),
+                reason: format!(
+                    "chunk CRC fails: kept {kept} well-framed message(s), flagged crc_failed{}",
+                    if broken > 0 {
+                        format!(", skipped {broken} bad stretch(es) inside")
+                    } else {
+                        String::new()
+                    }
+                ),
+            });
         }
         Ok(())
     }
 
-    fn skip(&mut self, opcode: u8, offset: u64, reason: &str) {
-        tracing::warn!(
-            "{}: skipping corrupt record 0x{opcode:02x} at byte {offset}: {reason}",
-            self.path.display()
-        );
-        if opcode == op::CHUNK {
-            self.skipped_chunks += 1;
+    /// Handle the records of the chunk in `recs[base..]`; returns (messages queued,
+    /// framing breaks skipped). `file_base` is the file offset of `recs[base]` when the
+    /// records are stored uncompressed.
+    fn walk_chunk(
+        &mut self,
+        base: usize,
+        record: Range<u64>,
+        file_base: Option<u64>,
+        crc_failed: bool,
+    ) -> (u64, u64) {
+        let (mut kept, mut broken) = (0, 0);
+        let mut i = base;
+        let n = self.recs.len();
+        while i < n {
+            let Some((opcode, body_len)) =
+                parse::frame_at(&self.recs, i).map(|r| (r.opcode, r.body.len()))
+            else {
+                broken += 1;
+                match self.next_message_in_chunk(i + 1) {
+                    Some(next) => {
+                        i = next;
+                        continue;
+                    }
+                    None => break,
+                }
+            };
+            let next = i + PREFIX + body_len;
+            if opcode == op::MESSAGE {
+                let message = file_base.map(|f| {
+                    let s = f + (i - base) as u64;
+                    s..s + (PREFIX + body_len) as u64
+                });
+                let msg_end = next;
+                let at = i + PREFIX;
+                if let Ok(head) = parse::message(&self.recs[at..msg_end]) {
+                    self.pending.push_back(Pending {
+                        channel: head.channel,
+                        head,
+                        data: at + parse::MESSAGE_FIXED..msg_end,
+                        crc_failed,
+                        location: FrameLocation {
+                            record: record.clone(),
+                            message,
+                        },
+                    });
+                    kept += 1;
+                }
+            } else {
+                let recs = std::mem::take(&mut self.recs);
+                self.data_record(opcode, &recs[i + PREFIX..next], crc_failed);
+                self.recs = recs;
+            }
+            i = next;
         }
+        (kept, broken)
     }
 
-    fn handle_data_record(&mut self, record: Record<'_>) {
-        match record {
-            Record::Schema { header, .. } => {
-                self.schemas.entry(header.id).or_insert(header.name);
+    /// Inside a damaged chunk: the next offset from `from` holding a Message record on a
+    /// known channel whose end is the chunk's end or another well-framed record.
+    fn next_message_in_chunk(&self, from: usize) -> Option<usize> {
+        let buf = &self.recs;
+        (from..buf.len()).find(|&q| {
+            if buf[q] != op::MESSAGE {
+                return false;
             }
-            Record::Channel(ch) => {
-                if self
-                    .channels
-                    .get(&ch.id)
-                    .is_some_and(|c| c.stream.is_some())
-                {
-                    return;
-                }
-                let schema = self.schemas.get(&ch.schema_id).map(String::as_str);
-                let stream = match schema {
-                    Some(s @ (RAW_IMAGE | COMPRESSED_IMAGE))
-                        if ch.message_encoding == "protobuf" =>
-                    {
-                        let compressed = s == COMPRESSED_IMAGE;
-                        let info = stream_from_metadata(&ch.topic, &ch.metadata, compressed);
-                        // A replayed rewind sees the same channel again: reuse its stream.
-                        let existing = self.streams.iter().position(|s| s.topic == ch.topic);
-                        Some(existing.unwrap_or_else(|| {
-                            self.streams.push(Stream {
-                                info,
-                                topic: ch.topic.clone(),
-                                compressed,
-                                seq: SequenceTracker::new(),
-                            });
-                            self.streams.len() - 1
-                        }))
+            let Some(r) = parse::frame_at(buf, q) else {
+                return false;
+            };
+            let Ok(head) = parse::message(r.body) else {
+                return false;
+            };
+            let end = q + PREFIX + r.body.len();
+            self.channels.contains_key(&head.channel)
+                && (end == buf.len() || parse::frame_at(buf, end).is_some())
+        })
+    }
+
+    /// A Schema, Channel or Metadata record (others are ignored). From a chunk whose CRC
+    /// failed, only what is not known yet is taken.
+    fn data_record(&mut self, opcode: u8, body: &[u8], crc_failed: bool) {
+        match opcode {
+            op::SCHEMA => {
+                if let Ok((id, name)) = parse::schema(body) {
+                    if !crc_failed || !self.schemas.contains_key(&id) {
+                        self.schemas.entry(id).or_insert_with(|| name.to_string());
                     }
-                    _ => None,
-                };
-                self.channels.insert(ch.id, Channel { stream });
+                }
             }
-            Record::Message { header, data } => self.pending.push_back(Pending {
-                channel: header.channel_id,
-                header,
-                data: data.into_owned(),
-            }),
-            Record::Metadata(m) => {
-                self.recover_channel(&m.name, &m.metadata);
-                self.metadata.push((m.name, m.metadata));
+            op::CHANNEL => {
+                if let Ok(ch) = parse::channel(body) {
+                    self.channel(&ch);
+                }
+            }
+            op::METADATA => {
+                if let Ok((name, m)) = parse::metadata(body) {
+                    if !crc_failed {
+                        self.recover_channel(&name, &m);
+                        self.metadata.push((name, m));
+                    }
+                }
             }
             _ => {}
         }
     }
-}
 
-/// A parsed top-level record; a chunk is unpacked whole (all its records or none: its CRC
-/// covers all of it).
-enum Parsed<'a> {
-    Chunk(Vec<Record<'static>>),
-    Other(Record<'a>),
-}
-
-fn parse_checked(opcode: u8, body: &[u8]) -> Result<Parsed<'_>, String> {
-    if opcode != op::CHUNK {
-        return mcap::parse_record(opcode, body)
-            .map(Parsed::Other)
-            .map_err(|e| e.to_string());
-    }
-    // Unpack the chunk with the sans-io reader, which can bound every length it allocates
-    // for and check the chunk's CRC before yielding anything: corrupt lengths inside a
-    // chunk must be an error, not a multi-exabyte allocation.
-    let limit = MAX_RECORD_BYTES as usize;
-    let mut reader = mcap::sans_io::LinearReader::new_with_options(
-        mcap::sans_io::LinearReaderOptions::default()
-            .with_skip_start_magic(true)
-            .with_skip_end_magic(true)
-            .with_prevalidate_chunk_crcs(true)
-            .with_record_length_limit(limit),
-    );
-    let mut head = [0u8; 9];
-    head[0] = opcode;
-    head[1..].copy_from_slice(&(body.len() as u64).to_le_bytes());
-    let (mut head_left, mut body_left): (&[u8], &[u8]) = (&head, body);
-    let mut records = Vec::new();
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| e.to_string())? {
-            mcap::sans_io::LinearReadEvent::ReadRequest(need) => {
-                let src = if head_left.is_empty() {
-                    &mut body_left
-                } else {
-                    &mut head_left
-                };
-                let n = need.min(src.len());
-                reader.insert(n).copy_from_slice(&src[..n]);
-                reader.notify_read(n);
-                *src = &src[n..];
-            }
-            mcap::sans_io::LinearReadEvent::Record { data, opcode } => {
-                let r = mcap::parse_record(opcode, data).map_err(|e| e.to_string())?;
-                records.push(r.into_owned());
-            }
+    fn channel(&mut self, ch: &parse::Channel<'_>) {
+        if self
+            .channels
+            .get(&ch.id)
+            .is_some_and(|c| c.stream.is_some())
+        {
+            return;
         }
+        let schema = self.schemas.get(&ch.schema_id).map(String::as_str);
+        let stream = match schema {
+            Some(s @ (RAW_IMAGE | COMPRESSED_IMAGE)) if ch.message_encoding == "protobuf" => {
+                let compressed = s == COMPRESSED_IMAGE;
+                Some(self.stream_for(ch.topic, &ch.metadata, compressed))
+            }
+            _ => None,
+        };
+        self.channels.insert(ch.id, Channel { stream });
     }
-    Ok(Parsed::Chunk(records))
-}
 
-impl RecordingReader {
+    /// The stream of `topic`, added if new (a rewind, or the summary, shows the same
+    /// channel again).
+    fn stream_for(&mut self, topic: &str, m: &BTreeMap<String, String>, compressed: bool) -> usize {
+        if let Some(i) = self.streams.iter().position(|s| s.topic == topic) {
+            return i;
+        }
+        self.streams.push(Stream {
+            info: stream_from_metadata(topic, m, compressed),
+            topic: topic.to_string(),
+            compressed,
+            seq: SequenceTracker::new(),
+        });
+        self.streams.len() - 1
+    }
+
     /// fovea writes each stream's description, channel id included, as a Metadata record
     /// outside any chunk; use it when the channel's own record was lost with a corrupt
     /// chunk.
@@ -588,60 +1030,12 @@ impl RecordingReader {
         }
         let compressed = m.get("fovea.fourcc").and_then(|f| FourCc::parse(f))
             == Some(PixelFormat::Mjpeg.fourcc());
-        let info = stream_from_metadata(topic, m, compressed);
-        let stream = match self.streams.iter().position(|s| &s.topic == topic) {
-            Some(i) => i,
-            None => {
-                self.streams.push(Stream {
-                    info,
-                    topic: topic.clone(),
-                    compressed,
-                    seq: SequenceTracker::new(),
-                });
-                self.streams.len() - 1
-            }
-        };
+        let stream = self.stream_for(topic, m, compressed);
         self.channels.insert(
             id,
             Channel {
                 stream: Some(stream),
             },
         );
-    }
-}
-
-/// The stream a channel carries, from fovea's `fovea.*` metadata where present (any other
-/// recorder's images still read: fourcc from the first frame's encoding is not known yet,
-/// so such streams default to what the schema implies).
-fn stream_from_metadata(topic: &str, m: &BTreeMap<String, String>, compressed: bool) -> StreamInfo {
-    let get = |k: &str| m.get(&format!("fovea.{k}")).cloned();
-    let num = |k: &str| get(k).and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
-    let fourcc = get("fourcc")
-        .and_then(|f| FourCc::parse(&f))
-        .unwrap_or(if compressed {
-            PixelFormat::Mjpeg.fourcc()
-        } else {
-            FourCc(*b"    ")
-        });
-    let name = get("name").unwrap_or_else(|| {
-        topic
-            .trim_start_matches('/')
-            .trim_end_matches("/image")
-            .to_string()
-    });
-    StreamInfo {
-        name,
-        format: FrameFormat {
-            fourcc,
-            width: num("width"),
-            height: num("height"),
-            stride: num("stride"),
-        },
-        interval: get("frame_interval").and_then(|i| FrameInterval::parse(&i)),
-        device: get("device").unwrap_or_default(),
-        driver: get("driver").unwrap_or_default(),
-        card: get("card").unwrap_or_default(),
-        bus: get("bus").unwrap_or_default(),
-        calibration: get("calibration"),
     }
 }

@@ -1,9 +1,9 @@
-//! The MCAP writer.
+//! The MCAP writer, with exclusive writes: lock, write to a temporary name, rename.
 
+use super::meta::stream_metadata;
 use super::proto::{self, ImageFields};
 use super::RecordError;
-use crate::frame::{Frame, PixelFormat};
-use crate::source::{stream_metadata, StreamInfo};
+use crate::frame::{Frame, PixelFormat, StreamInfo};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
@@ -91,10 +91,15 @@ struct Stream {
     frames: u64,
 }
 
-/// Writes frames to an MCAP file. Dropping it without [`Recorder::finish`] still writes
-/// the summary (best effort); a killed process leaves a file the reader still opens.
+/// Writes frames to an MCAP file, exclusively: see [`Recorder::create`]. Dropping it
+/// without [`Recorder::finish`] still writes the summary and renames the file into place
+/// (best effort) when it holds frames; a killed process leaves its `.part` file, which the
+/// reader opens like any other.
 pub struct Recorder {
     path: PathBuf,
+    /// The temporary file written until `finish` renames it onto `path`.
+    part: PathBuf,
+    lock: Option<Lock>,
     writer: Option<mcap::Writer<SyncFile>>,
     streams: Vec<Stream>,
     options: RecorderOptions,
@@ -111,14 +116,124 @@ impl std::fmt::Debug for Recorder {
     }
 }
 
-impl Recorder {
-    /// Create (or truncate) `path`.
-    pub fn create(path: &Path, options: RecorderOptions) -> Result<Recorder, RecordError> {
-        let file = File::create(path).map_err(|source| RecordError::Io {
-            path: path.to_path_buf(),
-            op: "create",
-            source,
+/// An advisory lock (`flock`) on `.NAME.lock` beside the output; removed when released.
+struct Lock {
+    path: PathBuf,
+    file: File,
+}
+
+impl Lock {
+    /// Take the lock for `out`, or fail at once if another recorder holds it.
+    fn take(out: &Path) -> Result<Lock, RecordError> {
+        use std::os::fd::AsRawFd;
+        use std::os::unix::fs::MetadataExt;
+        let name = out.file_name().ok_or_else(|| RecordError::Usage {
+            path: out.to_path_buf(),
+            reason: "the output path names no file".into(),
         })?;
+        let mut lock_name = std::ffi::OsString::from(".");
+        lock_name.push(name);
+        lock_name.push(".lock");
+        let path = out.with_file_name(lock_name);
+        let io = |op, source| RecordError::Io {
+            path: path.clone(),
+            op,
+            source,
+        };
+        // Another recorder may remove the lock file between our open and our flock: then
+        // the file we locked is no longer the one at `path`, so try again.
+        for _ in 0..8 {
+            let file = std::fs::OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .open(&path)
+                .map_err(|e| io("create lock file", e))?;
+            // SAFETY: flock on a file descriptor we own; no memory is involved.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                let e = std::io::Error::last_os_error();
+                if e.kind() == std::io::ErrorKind::WouldBlock {
+                    return Err(RecordError::Busy {
+                        path: out.to_path_buf(),
+                        lock: path,
+                    });
+                }
+                return Err(io("flock", e));
+            }
+            let ours = file.metadata().map_err(|e| io("stat lock file", e))?;
+            match std::fs::metadata(&path) {
+                Ok(m) if m.dev() == ours.dev() && m.ino() == ours.ino() => {
+                    return Ok(Lock { path, file })
+                }
+                _ => continue,
+            }
+        }
+        Err(RecordError::Busy {
+            path: out.to_path_buf(),
+            lock: path,
+        })
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        // Remove while still holding it: whoever opens the path next makes a new file.
+        let _ = std::fs::remove_file(&self.path);
+        let _ = &self.file;
+    }
+}
+
+/// Create `NAME.PID.part` (or `NAME.PID-N.part`) beside `out` with `O_EXCL`.
+fn create_part(out: &Path) -> Result<(PathBuf, File), RecordError> {
+    let name = out.file_name().unwrap_or_default().to_os_string();
+    let pid = std::process::id();
+    let mut last = None;
+    for n in 0..100 {
+        let mut part = name.clone();
+        part.push(if n == 0 {
+            format!(".{pid}.part")
+        } else {
+            format!(".{pid}-{n}.part")
+        });
+        let part = out.with_file_name(part);
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(&part)
+        {
+            Ok(f) => return Ok((part, f)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => last = Some((part, e)),
+            Err(source) => {
+                return Err(RecordError::Io {
+                    path: part,
+                    op: "create",
+                    source,
+                })
+            }
+        }
+    }
+    let (path, source) = last.unwrap_or_else(|| {
+        (
+            out.to_path_buf(),
+            std::io::Error::from(std::io::ErrorKind::AlreadyExists),
+        )
+    });
+    Err(RecordError::Io {
+        path,
+        op: "create (every temporary name is taken)",
+        source,
+    })
+}
+
+impl Recorder {
+    /// Start a recording that [`Recorder::finish`] puts at `path` (replacing a file there).
+    /// Exclusive: takes the lock `.NAME.lock` beside `path` (a second recorder on the same
+    /// path fails at once with [`RecordError::Busy`]) and writes to `NAME.PID.part`, created
+    /// with `O_EXCL`, until `finish` renames it onto `path`.
+    pub fn create(path: &Path, options: RecorderOptions) -> Result<Recorder, RecordError> {
+        let lock = Lock::take(path)?;
+        let (part, file) = create_part(path)?;
         let compression = match options.compression {
             Compression::None => None,
             Compression::Lz4 => Some(mcap::Compression::Lz4),
@@ -134,11 +249,13 @@ impl Recorder {
                 sync: options.sync,
             })
             .map_err(|source| RecordError::Mcap {
-                path: path.to_path_buf(),
+                path: part.clone(),
                 source,
             })?;
         Ok(Recorder {
             path: path.to_path_buf(),
+            part,
+            lock: Some(lock),
             writer: Some(writer),
             streams: Vec::new(),
             options,
@@ -300,35 +417,92 @@ impl Recorder {
         r.map_err(|e| self.mcap_err(e))
     }
 
+    /// The file being written until [`Recorder::finish`] renames it onto its path (what a
+    /// killed process leaves behind).
+    pub fn file_being_written(&self) -> &Path {
+        &self.part
+    }
+
     /// Frames written so far, per stream.
     pub fn frames(&self) -> Vec<u64> {
         self.streams.iter().map(|s| s.frames).collect()
     }
 
-    /// Write the summary and footer and close the file.
+    /// Write the summary and footer, sync, and rename the file onto its path. If writing
+    /// fails, the file is still renamed into place (it holds every chunk flushed before) and
+    /// the error returned.
     pub fn finish(mut self) -> Result<RecorderSummary, RecordError> {
-        let Some(mut w) = self.writer.take() else {
+        let Some(w) = self.writer.take() else {
             return Err(RecordError::Usage {
                 path: self.path.clone(),
                 reason: "recorder already finished".into(),
             });
         };
-        w.finish().map_err(|e| self.mcap_err(e))?;
-        let mut file = w.into_inner();
-        file.flush().map_err(|source| RecordError::Io {
-            path: self.path.clone(),
-            op: "flush",
-            source,
-        })?;
-        let file_bytes = file
-            .inner
-            .get_ref()
-            .metadata()
-            .map(|m| m.len())
-            .unwrap_or(0);
+        let written = self.close(w);
+        let placed = self.place();
+        written?;
+        let file_bytes = placed?;
         Ok(RecorderSummary {
             frames: self.frames(),
             file_bytes,
         })
+    }
+
+    /// Finish the MCAP file and sync it.
+    fn close(&self, mut w: mcap::Writer<SyncFile>) -> Result<(), RecordError> {
+        w.finish().map_err(|e| self.mcap_err(e))?;
+        let mut file = w.into_inner();
+        file.sync = true;
+        file.flush().map_err(|source| RecordError::Io {
+            path: self.part.clone(),
+            op: "flush",
+            source,
+        })
+    }
+
+    /// Rename the part file onto the path, sync the directory, release the lock; the
+    /// file's size.
+    fn place(&mut self) -> Result<u64, RecordError> {
+        let io = |path: &Path, op, source| RecordError::Io {
+            path: path.to_path_buf(),
+            op,
+            source,
+        };
+        let renamed = std::fs::rename(&self.part, &self.path)
+            .map_err(|e| io(&self.path, "rename the finished recording onto", e));
+        if renamed.is_ok() {
+            let dir = match self.path.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d,
+                _ => Path::new("."),
+            };
+            if let Ok(d) = File::open(dir) {
+                let _ = d.sync_all();
+            }
+        }
+        self.lock = None;
+        renamed?;
+        std::fs::metadata(&self.path)
+            .map(|m| m.len())
+            .map_err(|e| io(&self.path, "stat", e))
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        let Some(w) = self.writer.take() else {
+            return;
+        };
+        if self.streams.iter().all(|s| s.frames == 0) {
+            // Nothing recorded: leave whatever was at the path alone.
+            drop(w);
+            let _ = std::fs::remove_file(&self.part);
+            return;
+        }
+        if let Err(e) = self.close(w) {
+            tracing::warn!("{e}");
+        }
+        if let Err(e) = self.place() {
+            tracing::warn!("{e}");
+        }
     }
 }
