@@ -200,6 +200,44 @@ pub(super) fn plausible_chunk_head(head: &[u8], max_len: u64) -> bool {
     records_len.checked_add(fixed) == Some(len) && (!name.is_empty() || size == records_len)
 }
 
+/// The body length a chunk's own fields imply, from its first bytes (prefix included):
+/// the fixed fields, the compression name and the records length. `None` unless the name
+/// is one MCAP defines. Frames a chunk whose length prefix is corrupt.
+pub(super) fn chunk_len_from_head(head: &[u8]) -> Option<u64> {
+    let mut c = Cur::new(head.get(PREFIX..)?);
+    let (_, _, size, _) = (c.u64().ok()?, c.u64().ok()?, c.u64().ok()?, c.u32().ok()?);
+    let name = c.str().ok()?;
+    if !matches!(name, "" | "zstd" | "lz4") {
+        return None;
+    }
+    let records_len = c.u64().ok()?;
+    if name.is_empty() && size != records_len {
+        return None;
+    }
+    records_len.checked_add((CHUNK_FIXED + name.len()) as u64)
+}
+
+/// Whether a small top-level record other than a chunk parses exactly: every field in
+/// place and nothing left over. A resynchronising scan accepts such a record as the next
+/// sound one (fovea's stream Metadata records sit between chunks).
+pub(super) fn exact_record(opcode: u8, body: &[u8]) -> bool {
+    let mut c = Cur::new(body);
+    let ok = match opcode {
+        op::METADATA => c.str().is_ok() && c.map().is_ok(),
+        op::SCHEMA => c.u16().is_ok() && c.str().is_ok() && c.str().is_ok() && c.bytes32().is_ok(),
+        op::CHANNEL => {
+            c.u16().is_ok()
+                && c.u16().is_ok()
+                && c.str().is_ok()
+                && c.str().is_ok()
+                && c.map().is_ok()
+        }
+        op::DATA_END => c.u32().is_ok(),
+        _ => false,
+    };
+    ok && c.pos() == body.len()
+}
+
 /// Decompress a chunk's records into `out` (cleared first). The output grows with what
 /// the data actually expands to, never with the header's claimed size, and stops one byte
 /// past that claim.

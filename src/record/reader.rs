@@ -47,6 +47,9 @@ pub const MAX_RECORD_BYTES: u64 = 256 << 20;
 const SCAN_WINDOW: usize = 1 << 20;
 /// Bytes of a chunk's head needed to judge it (prefix, fixed fields, "zstd").
 const CHUNK_HEAD: usize = 64;
+/// Largest non-chunk record a resynchronising scan considers (stream descriptions and
+/// schemas are a few KiB).
+const SMALL_RECORD: u64 = 1 << 20;
 
 /// How reading a recording ended.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -587,6 +590,24 @@ impl RecordingReader {
             }
         }
         let room = self.data_end.saturating_sub(at + PREFIX as u64);
+        if opcode == op::CHUNK && indexed.is_none() && (len > room || len > MAX_RECORD_BYTES) {
+            // A corrupt length prefix: the chunk's own records length may still frame it.
+            let mut head = Vec::new();
+            self.read_into(at, CHUNK_HEAD, &mut head)?;
+            if let Some(true_len) = parse::chunk_len_from_head(&head)
+                .filter(|&l| l <= room && l <= MAX_RECORD_BYTES && l != len)
+            {
+                self.damage.push(Damage {
+                    offset: at,
+                    resumed_at: Some(at),
+                    reason: format!(
+                        "chunk length prefix corrupt ({len}); framed by its records length \
+                         ({true_len} bytes)"
+                    ),
+                });
+                len = true_len;
+            }
+        }
         let bad = match parse::min_body(opcode) {
             None => Some(format!("unknown opcode 0x{opcode:02x}")),
             Some(min) if len < min => Some(format!(
@@ -730,8 +751,10 @@ impl RecordingReader {
         Ok(())
     }
 
-    /// The offset of the next sound chunk at or after `from` (the next one the index lists,
-    /// or one found by scanning), or `None`.
+    /// The offset of the next sound record at or after `from`: the next chunk the index
+    /// lists, or, without an index, the first chunk whose head is plausible or small
+    /// Metadata / Schema / Channel / DataEnd record that parses exactly (found by
+    /// scanning); `None` if there is none.
     fn resync(&mut self, from: u64) -> Result<Option<u64>, RecordError> {
         if !self.index.is_empty() {
             return Ok(self.index.iter().find(|e| e.0 >= from).map(|e| e.0));
@@ -747,10 +770,14 @@ impl RecordingReader {
                 break;
             }
             for (i, &b) in scan.iter().enumerate() {
-                if b != op::CHUNK {
+                if !matches!(
+                    b,
+                    op::CHUNK | op::METADATA | op::SCHEMA | op::CHANNEL | op::DATA_END
+                ) {
                     continue;
                 }
                 let c = w + i as u64;
+                let room = end.saturating_sub(c + PREFIX as u64);
                 let h = match scan.get(i..i + CHUNK_HEAD) {
                     Some(h) => h,
                     None => {
@@ -758,8 +785,24 @@ impl RecordingReader {
                         &head[..]
                     }
                 };
-                let max = MAX_RECORD_BYTES.min(end.saturating_sub(c + PREFIX as u64));
-                if parse::plausible_chunk_head(h, max) {
+                if b == op::CHUNK {
+                    if parse::plausible_chunk_head(h, MAX_RECORD_BYTES.min(room)) {
+                        found = Some(c);
+                        break 'windows;
+                    }
+                    continue;
+                }
+                let Some(len) = h
+                    .get(1..PREFIX)
+                    .map(|l| u64::from_le_bytes(l.try_into().unwrap_or([0xff; 8])))
+                else {
+                    continue;
+                };
+                if len > room || len > SMALL_RECORD || len < parse::min_body(b).unwrap_or(0) {
+                    continue;
+                }
+                self.read_into(c + PREFIX as u64, len as usize, &mut head)?;
+                if parse::exact_record(b, &head) {
                     found = Some(c);
                     break 'windows;
                 }
