@@ -222,3 +222,226 @@ fn bad_sources_and_files_are_clear_errors() {
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.contains("not an MCAP file"), "{err}");
 }
+
+fn copy_sample(name: &str, to: &Path) {
+    std::fs::copy(sample(name), to).unwrap();
+}
+
+#[test]
+fn record_refuses_to_record_onto_its_own_input() {
+    // Issue 16 item 1: this truncated X to an empty recording and exited 0.
+    let dir = out_dir("own-input");
+    let input = dir.join("in.mcap");
+    copy_sample("sim-yuyv-320x240.mcap", &input);
+    let before = std::fs::read(&input).unwrap();
+    let link = dir.join("link.mcap");
+    std::os::unix::fs::symlink(&input, &link).unwrap();
+    let hard = dir.join("hard.mcap");
+    std::fs::hard_link(&input, &hard).unwrap();
+    for out in [&input, &link, &hard] {
+        let output = fovea()
+            .arg("record")
+            .arg(format!("--source=replay:{}", input.display()))
+            .args(["--frames", "5", "--out"])
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(!output.status.success(), "recorded onto {}", out.display());
+        let err = String::from_utf8_lossy(&output.stderr);
+        assert!(err.contains("is the recording being read"), "{err}");
+        assert_eq!(
+            std::fs::read(&input).unwrap(),
+            before,
+            "{} changed it",
+            out.display()
+        );
+    }
+}
+
+#[test]
+fn record_fails_at_once_when_another_recording_holds_the_path() {
+    // Issue 16 item 2: two runs on one path both reported success; 0 readable frames.
+    let dir = out_dir("busy");
+    let path = dir.join("busy.mcap");
+    let holder = fovea::record::Recorder::create(&path, Default::default()).unwrap();
+    let output = fovea()
+        .args([
+            "record",
+            "--source",
+            "pattern:GREY:16x8@30",
+            "--frames",
+            "5",
+            "--out",
+        ])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        err.contains(&path.display().to_string()) && err.contains("another recording"),
+        "{err}"
+    );
+    drop(holder);
+    // Free again: the same command now succeeds.
+    fovea()
+        .args([
+            "record",
+            "--source",
+            "pattern:GREY:16x8@30",
+            "--frames",
+            "5",
+            "--out",
+        ])
+        .arg(&path)
+        .assert()
+        .success();
+}
+
+#[test]
+fn a_recording_whose_writes_fail_exits_nonzero_and_says_what_the_file_holds() {
+    // Writes fail part way (file size limit: EFBIG, as a full disk gives ENOSPC).
+    let dir = out_dir("partial");
+    let path = dir.join("partial.mcap");
+    let bin = assert_cmd::cargo::cargo_bin("fovea");
+    let output = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "trap '' XFSZ; ulimit -f 2048; exec '{}' record --source pattern:GREY:64x48@30 \
+             --frames 3000 --compression none --json --out '{}'",
+            bin.display(),
+            path.display()
+        ))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(
+        !output.status.success(),
+        "exit 0 on a failed recording: {err}"
+    );
+    assert!(
+        err.contains("is partial") && err.contains("readable frame"),
+        "{err}"
+    );
+    let run: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(run["status"]["kind"], "partial", "{run}");
+    let readable = run["status"]["readable_frames"].as_u64().unwrap();
+    assert!(readable > 0 && readable < 3000, "{run}");
+    assert!(run["frames"].as_u64().unwrap() >= readable);
+    // What it says the file holds is what the file holds.
+    let info = fovea()
+        .args(["recording", "info", "--json"])
+        .arg(&path)
+        .output()
+        .unwrap();
+    let stats: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(stats["streams"][0]["frames"].as_u64(), Some(readable));
+}
+
+/// A recording with one GREY stream of this name and size, holding `data` as its frame.
+fn lying_recording(path: &Path, name: &str, format: fovea::frame::FrameFormat, data: Vec<u8>) {
+    let mut rec = fovea::record::Recorder::create(path, Default::default()).unwrap();
+    let info = fovea::frame::StreamInfo::new(name, format);
+    let id = rec.add_stream(&info).unwrap();
+    let frame = fovea::frame::Frame {
+        sequence: 0,
+        timestamp_ns: 1,
+        arrival_unix_ns: 1,
+        format,
+        data: fovea::frame::PooledBuf::unpooled(data),
+    };
+    rec.write_frame(id, &frame).unwrap();
+    rec.finish().unwrap();
+}
+
+#[test]
+fn export_keeps_stream_names_from_the_file_inside_out_dir() {
+    // Issue 16 item 15: a stream named ../../escape wrote outside --out-dir.
+    let dir = out_dir("escape");
+    let out = dir.join("a/b/out");
+    for (i, name) in ["../../escape", "/tmp/fovea-escape-test"]
+        .iter()
+        .enumerate()
+    {
+        let path = dir.join(format!("escape{i}.mcap"));
+        let format = fovea::frame::FrameFormat::packed(fovea::frame::FourCc::GREY, 4, 2);
+        lying_recording(&path, name, format, vec![7; 8]);
+        fovea()
+            .args(["recording", "export", "--out-dir"])
+            .arg(&out)
+            .arg(&path)
+            .assert()
+            .success();
+    }
+    let inside: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(inside.len(), 2, "{inside:?}");
+    assert!(inside
+        .iter()
+        .all(|n| n.ends_with(".png") && !n.starts_with('.')));
+    assert!(!dir.join("a/escape_00000000.png").exists());
+    let escaped = std::fs::read_dir(dir.join("a"))
+        .unwrap()
+        .filter(|e| e.as_ref().unwrap().file_name() != "b")
+        .count();
+    assert_eq!(escaped, 0);
+    assert!(!Path::new("/tmp/fovea-escape-test_00000000.png").exists());
+}
+
+#[test]
+fn export_of_an_unknown_stream_is_an_error_listing_the_streams() {
+    let dir = out_dir("nope");
+    let output = fovea()
+        .args(["recording", "export", "--stream", "nope", "--out-dir"])
+        .arg(&dir)
+        .arg(sample("sim-yuyv-320x240.mcap"))
+        .output()
+        .unwrap();
+    assert!(!output.status.success());
+    let err = String::from_utf8_lossy(&output.stderr);
+    assert!(err.contains("no stream 'nope'; the streams are: "), "{err}");
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0);
+}
+
+#[test]
+fn export_never_sizes_a_buffer_from_a_header_the_data_contradicts() {
+    // Issue 16 item 6: a RawImage width of 2^31 aborted export with a 1.5 TB allocation;
+    // 40000x40000 took 4.7 GB before warning "short frame". Under a 2 GB address-space
+    // limit either allocation fails (an abort) unless the header is checked first.
+    let dir = out_dir("lying-header");
+    let bin = assert_cmd::cargo::cargo_bin("fovea");
+    let formats = [
+        fovea::frame::FrameFormat::packed(fovea::frame::FourCc::GREY, 1 << 31, 3),
+        fovea::frame::FrameFormat::packed(fovea::frame::FourCc::YUYV, 40000, 40000),
+    ];
+    for (i, format) in formats.into_iter().enumerate() {
+        let path = dir.join(format!("lying{i}.mcap"));
+        lying_recording(&path, "cam0", format, vec![1; 4096]);
+        let output = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "ulimit -v 2000000; exec '{}' recording export --out-dir '{}' '{}'",
+                bin.display(),
+                dir.join("png").display(),
+                path.display()
+            ))
+            .output()
+            .unwrap();
+        let text = String::from_utf8_lossy(&output.stdout);
+        assert!(
+            output.status.success(),
+            "{format}: {}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+        assert!(text.contains("wrote 0 PNG"), "{text}");
+        let info = fovea()
+            .args(["recording", "info"])
+            .arg(&path)
+            .output()
+            .unwrap();
+        let info = String::from_utf8_lossy(&info.stdout);
+        assert!(info.contains("1 undecodable message"), "{info}");
+    }
+}
