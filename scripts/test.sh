@@ -4,6 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup-system.sh
+scripts/setup-python.sh
 cargo fmt --check
 cargo clippy --all-targets -- -D warnings
 # The library alone, as a crate with `default-features = false` builds it (no CLI crates).

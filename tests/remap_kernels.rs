@@ -508,7 +508,7 @@ fn fixed_point_plans_are_bit_exact_on_every_default_view() {
     let text = include_str!("../calib/example-waf.ron");
     let calib = Calibration::from_ron(text, std::path::Path::new("example-waf.ron")).unwrap();
     for (w, h) in [(320, 240), (640, 480)] {
-        let cam = calib.scaled_to(w, h).unwrap().camera();
+        let cam = calib.for_frame(w, h).unwrap().camera();
         let rgb = pattern(w as usize, h as usize, PixelKind::Rgb8, |x, y, c| {
             128.0 + 100.0 * ((x * 0.37 + c as f64).sin() * (y * 0.23).cos())
         });
@@ -560,7 +560,7 @@ fn fixed_point_plans_tile_the_views_whose_rows_cross_the_input() {
     let text = include_str!("../calib/example-waf.ron");
     let calib = Calibration::from_ron(text, std::path::Path::new("example-waf.ron")).unwrap();
     for (w, h) in [(640, 480), (1280, 960)] {
-        let cam = calib.scaled_to(w, h).unwrap().camera();
+        let cam = calib.for_frame(w, h).unwrap().camera();
         for spec in &ViewConfig::default().views {
             let view = View::new(spec, &cam).unwrap();
             let lut = view.lut().unwrap();

@@ -4,7 +4,7 @@
 
 use super::image_io::load_png;
 use super::views_cmd::{calibration_for, parse_size};
-use anyhow::{bail, Result};
+use anyhow::Result;
 use clap::{Args, Subcommand};
 use fovea::bench::accuracy::{self, Input, Options, Report};
 use fovea::calib::Calibration;

@@ -19,10 +19,12 @@
 pub mod decode;
 pub mod encode;
 mod pool;
+mod stream;
 
 pub use crate::remap::PixelKind;
 pub use decode::{decode_into, DecodeError, Decoder};
 pub use pool::{FramePool, PooledBuf};
+pub use stream::{FrameInterval, SourceStats, StreamInfo};
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
