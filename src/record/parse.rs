@@ -362,14 +362,42 @@ pub(super) fn metadata(body: &[u8]) -> Result<(String, BTreeMap<String, String>)
     Ok((name, c.map()?))
 }
 
-/// A ChunkIndex record: where its chunk is (record offset and whole-record length).
-pub(super) fn chunk_index(body: &[u8]) -> Result<(u64, u64), Bad> {
+/// A ChunkIndex record: where its chunk is and how its records are stored.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct ChunkIndex {
+    /// Offset of the chunk record.
+    pub at: u64,
+    /// Length of the whole chunk record, prefix included.
+    pub len: u64,
+    /// The chunk's compression: "", "zstd" or "lz4".
+    pub compression: &'static str,
+    /// Bytes of (compressed) records: the last bytes of the chunk record.
+    pub compressed_size: u64,
+    /// Bytes of records once decompressed.
+    pub uncompressed_size: u64,
+}
+
+pub(super) fn chunk_index(body: &[u8]) -> Result<ChunkIndex, Bad> {
     let mut c = Cur::new(body);
     let _start = c.u64()?;
     let _end = c.u64()?;
     let at = c.u64()?;
     let len = c.u64()?;
-    Ok((at, len))
+    let _message_index_offsets = c.bytes32()?;
+    let _message_index_length = c.u64()?;
+    let compression = match c.str()? {
+        "" => "",
+        "zstd" => "zstd",
+        "lz4" => "lz4",
+        _ => return Err("unknown compression"),
+    };
+    Ok(ChunkIndex {
+        at,
+        len,
+        compression,
+        compressed_size: c.u64()?,
+        uncompressed_size: c.u64()?,
+    })
 }
 
 /// A Footer record: summary start, summary-offset start, summary CRC.

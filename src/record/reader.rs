@@ -189,8 +189,8 @@ pub struct RecordingReader {
     data_end: u64,
     /// Offset of a sound footer at the end of the file.
     footer_at: Option<u64>,
-    /// Chunks the summary lists: (record offset, record length), sorted.
-    index: Vec<(u64, u64)>,
+    /// Chunks the summary lists, sorted by offset.
+    index: Vec<parse::ChunkIndex>,
     body: Vec<u8>,
     /// The records the pending messages point into.
     recs: Vec<u8>,
@@ -518,20 +518,25 @@ impl RecordingReader {
             match r.opcode {
                 op::SCHEMA | op::CHANNEL => self.data_record(r.opcode, r.body, false),
                 op::CHUNK_INDEX => {
-                    if let Ok((at, len)) = parse::chunk_index(r.body) {
-                        let fits = at >= 8
-                            && len >= (PREFIX + parse::CHUNK_FIXED) as u64
-                            && at.checked_add(len).is_some_and(|e| e <= summary_start);
+                    if let Ok(ix) = parse::chunk_index(r.body) {
+                        let fits = ix.at >= 8
+                            && ix.len >= (PREFIX + parse::CHUNK_FIXED) as u64
+                            && ix.len <= MAX_RECORD_BYTES
+                            && ix.compressed_size <= ix.len
+                            && ix
+                                .at
+                                .checked_add(ix.len)
+                                .is_some_and(|e| e <= summary_start);
                         if fits {
-                            self.index.push((at, len));
+                            self.index.push(ix);
                         }
                     }
                 }
                 _ => {}
             }
         }
-        self.index.sort_unstable();
-        self.index.dedup_by_key(|e| e.0);
+        self.index.sort_unstable_by_key(|e| e.at);
+        self.index.dedup_by_key(|e| e.at);
         Ok(())
     }
 
@@ -571,11 +576,11 @@ impl RecordingReader {
         let mut len = len;
         let indexed = self
             .index
-            .binary_search_by_key(&at, |e| e.0)
+            .binary_search_by_key(&at, |e| e.at)
             .ok()
             .and_then(|i| self.index.get(i))
-            .map(|e| e.1 - PREFIX as u64);
-        if let Some(true_len) = indexed {
+            .copied();
+        if let Some(true_len) = indexed.map(|e| e.len - PREFIX as u64) {
             if opcode != op::CHUNK || len != true_len {
                 self.damage.push(Damage {
                     offset: at,
@@ -666,7 +671,7 @@ impl RecordingReader {
             }
             // Summary section: everything in it repeats the data section.
             _ if self.after_data_end => Ok(()),
-            op::CHUNK => self.chunk(at, room, indexed.is_some()),
+            op::CHUNK => self.chunk(at, room, indexed),
             op::DATA_END => {
                 self.after_data_end = true;
                 Ok(())
@@ -757,7 +762,7 @@ impl RecordingReader {
     /// scanning); `None` if there is none.
     fn resync(&mut self, from: u64) -> Result<Option<u64>, RecordError> {
         if !self.index.is_empty() {
-            return Ok(self.index.iter().find(|e| e.0 >= from).map(|e| e.0));
+            return Ok(self.index.iter().find(|e| e.at >= from).map(|e| e.at));
         }
         let end = self.data_end;
         let mut scan = std::mem::take(&mut self.scan);
@@ -815,12 +820,17 @@ impl RecordingReader {
 
     /// Handle the chunk whose body is in `self.body` (record at `at`; `room` bytes of data
     /// follow its prefix).
-    fn chunk(&mut self, at: u64, room: u64, indexed: bool) -> Result<(), RecordError> {
+    fn chunk(
+        &mut self,
+        at: u64,
+        room: u64,
+        indexed: Option<parse::ChunkIndex>,
+    ) -> Result<(), RecordError> {
         let mut body = std::mem::take(&mut self.body);
         let mut parsed = parse::chunk(&body).map(|c| c.records_at);
         if let Err(ChunkBad::Length { true_len }) = parsed {
             // The length prefix is corrupt but the records length is not: frame by that.
-            if !indexed && true_len <= room && true_len <= MAX_RECORD_BYTES {
+            if indexed.is_none() && true_len <= room && true_len <= MAX_RECORD_BYTES {
                 self.read_into(at + PREFIX as u64, true_len as usize, &mut body)?;
                 parsed = parse::chunk(&body).map(|c| c.records_at);
                 if parsed.is_ok() {
@@ -836,9 +846,32 @@ impl RecordingReader {
                 }
             }
         }
-        let records_at = match parsed {
-            Ok(r) => r,
-            Err(e) => {
+        // An unreadable header, but the index says where the records are and how they are
+        // stored: take them from there, unverified (the CRC was in the header).
+        let located = match (&parsed, indexed) {
+            (Err(_), Some(ix)) => usize::try_from(ix.compressed_size)
+                .ok()
+                .and_then(|n| body.len().checked_sub(n))
+                .map(|records_at| parse::Chunk {
+                    uncompressed_size: ix.uncompressed_size,
+                    crc: 0,
+                    compression: ix.compression,
+                    records_at,
+                    records: &body[records_at..],
+                }),
+            _ => None,
+        };
+        let unverified = located.is_some();
+        let c = match (parsed, located) {
+            (_, Some(c)) => c,
+            (Ok(_), None) => match parse::chunk(&body) {
+                Ok(c) => c,
+                Err(_) => {
+                    self.body = body;
+                    return Ok(());
+                }
+            },
+            (Err(e), None) => {
                 self.body = body;
                 self.skipped_chunks += 1;
                 let reason = match e {
@@ -850,10 +883,7 @@ impl RecordingReader {
                 return self.resync_after(at, reason, None);
             }
         };
-        let Ok(c) = parse::chunk(&body) else {
-            self.body = body;
-            return Ok(());
-        };
+        let records_at = c.records_at;
         let compressed = !c.compression.is_empty();
         let mut unz = std::mem::take(&mut self.unz);
         if compressed {
@@ -870,8 +900,8 @@ impl RecordingReader {
                 return Ok(());
             }
         }
-        let crc_ok = parse::crc_ok(c.crc, if compressed { &unz } else { c.records });
-        if compressed && !crc_ok {
+        let crc_ok = !unverified && parse::crc_ok(c.crc, if compressed { &unz } else { c.records });
+        if compressed && !crc_ok && !unverified {
             // Past a corrupt byte a decompressor's output is noise that may still look
             // like records: only an uncompressed chunk's framing can be trusted.
             self.skipped_chunks += 1;
@@ -903,7 +933,12 @@ impl RecordingReader {
                 offset: at,
                 resumed_at: Some(self.pos),
                 reason: format!(
-                    "chunk CRC fails: kept {kept} well-framed message(s), flagged crc_failed{}",
+                    "{}: kept {kept} well-framed message(s), flagged crc_failed{}",
+                    if unverified {
+                        "chunk header unreadable; records located by the chunk index, unverified"
+                    } else {
+                        "chunk CRC fails"
+                    },
                     if broken > 0 {
                         format!(", skipped {broken} bad stretch(es) inside")
                     } else {
