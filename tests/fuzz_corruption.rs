@@ -286,7 +286,7 @@ fn random_frames_never_panic_or_allocate_wildly_in_any_decoder() {
     let (jpeg_format, jpeg) = sample_jpeg();
     let mut decoder = Decoder::new();
     let mut dst = Vec::new();
-    run_cases("decode", cases(400), |rng| {
+    run_cases("decode", cases(3000), |rng| {
         let pixel = PixelFormat::ALL[rng.random_range(0..PixelFormat::ALL.len())];
         let (format, data) = if pixel == PixelFormat::Mjpeg {
             let mut d = jpeg.clone();
@@ -438,7 +438,7 @@ fn mutated_ron_files_never_panic_or_allocate_wildly() {
     )
     .unwrap();
     fovea::view::parse_config(&views).expect("the default view set round-trips");
-    run_cases("ron", cases(600), |rng| match rng.random_range(0..3) {
+    run_cases("ron", cases(4000), |rng| match rng.random_range(0..3) {
         0 => {
             let t = mutate_text(rng, &calib);
             let _ = fovea::calib::Calibration::from_ron(&t, Path::new("fuzz-calib.ron"));
