@@ -6,7 +6,7 @@ set -euo pipefail
 
 PACKAGES=(
   pkg-config        # -sys crates find their libraries
-  python3 python3-venv  # tests/python: an independent MCAP reader (PyPI `mcap`)
+  python3 python3-venv  # tests/python: an independent MCAP reader (PyPI `mcap`; scripts/setup-python.sh makes its venv)
   libclang-dev      # feature v4l2 (default): v4l2-sys-mit generates its bindings with bindgen
   linux-libc-dev    # feature v4l2: <linux/videodev2.h> for those bindings
   libopencv-dev clang  # feature `opencv` (with libclang-dev): bench accuracy times cv::remap (OpenCV 4.6)

@@ -445,3 +445,48 @@ fn export_never_sizes_a_buffer_from_a_header_the_data_contradicts() {
         assert!(info.contains("1 undecodable message"), "{info}");
     }
 }
+
+#[test]
+fn recording_damage_prints_the_recovery_figure_and_leaves_the_file_alone() {
+    let file = sample("sim-yuyv-320x240.mcap");
+    let before = std::fs::read(&file).unwrap();
+    let output = fovea()
+        .args([
+            "recording",
+            "damage",
+            "--blocks",
+            "2",
+            "--trials",
+            "3",
+            "--json",
+        ])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let trials: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let trials = trials.as_array().unwrap();
+    assert_eq!(trials.len(), 3);
+    for t in trials {
+        let n = |k: &str| t[k].as_u64().unwrap();
+        assert!(n("frames") > 0);
+        assert_eq!(n("lost_untouched"), 0, "{t}");
+        assert_eq!(
+            n("recovered") + n("recovered_flagged") + n("lost_touched"),
+            n("frames")
+        );
+        assert_eq!(t["blocks"].as_array().unwrap().len(), 2);
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), before);
+    let text = fovea()
+        .args(["recording", "damage", "--trials", "2"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(text.contains("untouched frame(s) lost"), "{text}");
+}

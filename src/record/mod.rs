@@ -279,8 +279,8 @@ pub const MAX_FRAME_PIXELS: u64 = 8192 * 8192;
 /// Why a frame's header does not fit its data.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum FrameCheckError {
-    /// More pixels than [`MAX_FRAME_PIXELS`], or a zero dimension.
-    #[error("frame {width}x{height}: outside 1..={MAX_FRAME_PIXELS} pixels")]
+    /// More pixels than [`MAX_FRAME_PIXELS`].
+    #[error("frame {width}x{height}: more than the {MAX_FRAME_PIXELS}-pixel limit")]
     Size {
         /// Width, pixels.
         width: u32,
@@ -304,10 +304,11 @@ pub enum FrameCheckError {
 /// Check a frame's header against its data before anything is sized by it: at most
 /// [`MAX_FRAME_PIXELS`] pixels, and for raw formats a stride of at least a row and data of
 /// at least `stride × rows` bytes. (MJPEG sizes come from the JPEG itself; only the limit
-/// applies.) Unknown pixel formats pass: nothing decodes them.
+/// applies.) Unknown pixel formats pass: nothing decodes them. A zero dimension passes too:
+/// it sizes nothing, and the decoder rejects it.
 pub fn check_frame(format: &FrameFormat, data_len: usize) -> Result<(), FrameCheckError> {
     let (w, h) = (format.width, format.height);
-    if w == 0 || h == 0 || u64::from(w) * u64::from(h) > MAX_FRAME_PIXELS {
+    if u64::from(w) * u64::from(h) > MAX_FRAME_PIXELS {
         return Err(FrameCheckError::Size {
             width: w,
             height: h,
@@ -472,8 +473,9 @@ pub enum Fed {
 /// What [`record_from`] records: a stream and its frames. Every `source::FrameSource` is a
 /// feed (the impl lives in `source`, so `record` needs nothing from it).
 pub trait FrameFeed {
-    /// The stream the frames belong to.
-    fn stream(&self) -> &StreamInfo;
+    /// The stream the frames belong to. (The names differ from `FrameSource`'s, so a
+    /// caller with both traits in scope calls either without ambiguity.)
+    fn feed_stream(&self) -> &StreamInfo;
     /// The next frame, waiting at most `timeout`.
     fn next_fed(&mut self, pool: &FramePool, timeout: Duration) -> Fed;
     /// Counters so far.
@@ -495,7 +497,7 @@ pub fn record_from(
 ) -> Result<RecordRun, RecordError> {
     use std::sync::atomic::Ordering;
     let mut recorder = Recorder::create(path, options)?;
-    let id = recorder.add_stream(feed.stream())?;
+    let id = recorder.add_stream(feed.feed_stream())?;
     // In flight at once: the frame being written; two buffers are plenty.
     let pool = FramePool::new(2);
     let mut frames = 0u64;

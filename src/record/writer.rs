@@ -119,7 +119,8 @@ impl std::fmt::Debug for Recorder {
 /// An advisory lock (`flock`) on `.NAME.lock` beside the output; removed when released.
 struct Lock {
     path: PathBuf,
-    file: File,
+    /// Held open: closing it releases the flock.
+    _file: File,
 }
 
 impl Lock {
@@ -164,7 +165,7 @@ impl Lock {
             let ours = file.metadata().map_err(|e| io("stat lock file", e))?;
             match std::fs::metadata(&path) {
                 Ok(m) if m.dev() == ours.dev() && m.ino() == ours.ino() => {
-                    return Ok(Lock { path, file })
+                    return Ok(Lock { path, _file: file })
                 }
                 _ => continue,
             }
@@ -180,7 +181,6 @@ impl Drop for Lock {
     fn drop(&mut self) {
         // Remove while still holding it: whoever opens the path next makes a new file.
         let _ = std::fs::remove_file(&self.path);
-        let _ = &self.file;
     }
 }
 

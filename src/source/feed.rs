@@ -8,8 +8,8 @@ use crate::record::{Fed, FrameFeed};
 use std::time::Duration;
 
 impl<S: FrameSource + ?Sized> FrameFeed for S {
-    fn stream(&self) -> &StreamInfo {
-        FrameSource::stream(self)
+    fn feed_stream(&self) -> &StreamInfo {
+        self.stream()
     }
     fn next_fed(&mut self, pool: &FramePool, timeout: Duration) -> Fed {
         match self.next_frame(pool, timeout) {
