@@ -177,3 +177,34 @@ fn bench_accuracy_smoke() {
         .all(|k| k["ns_per_px"].as_f64().unwrap() > 0.0));
     assert!(std::fs::metadata(&plot).unwrap().len() > 1000);
 }
+
+// Issue 10: "cannot read calibration …: No such file or directory (os error 2): No such
+// file or directory (os error 2)" — the cause was printed twice; also for scene files.
+#[test]
+fn a_missing_file_prints_its_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = fovea()
+        .args(["synth-frame", "--calib"])
+        .arg(dir.path().join("missing.ron"))
+        .arg("--out")
+        .arg(dir.path().join("f.png"))
+        .assert()
+        .failure()
+        .get_output()
+        .stderr
+        .clone();
+    let err = String::from_utf8(out).unwrap();
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+    let out = fovea()
+        .arg("simulate")
+        .arg(dir.path().join("missing-scene.ron"))
+        .arg("-o")
+        .arg(dir.path().join("x.mcap"))
+        .assert()
+        .failure()
+        .get_output()
+        .stderr
+        .clone();
+    let err = String::from_utf8(out).unwrap();
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+}

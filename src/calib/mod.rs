@@ -84,14 +84,14 @@ pub struct Calibration {
 /// Why a calibration could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
-    /// The file could not be read.
-    #[error("cannot read calibration {}: {source}", path.display())]
+    /// The file could not be read. The OS error is part of the message and deliberately
+    /// not a `#[source]`, so that a `{:#}` chain prints it once.
+    #[error("cannot read calibration {}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The OS error.
-        #[source]
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file is not a valid RON `Calibration(...)`.
     #[error("{}:{line}:{column}: {message}", path.display())]
@@ -137,9 +137,9 @@ impl Calibration {
     /// Read and validate a calibration file.
     pub fn load(path: &Path) -> Result<Calibration, CalibError> {
         let text =
-            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| CalibError::Io {
+            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|error| CalibError::Io {
                 path: path.to_path_buf(),
-                source,
+                error,
             })?;
         Self::from_ron(&text, path)
     }
@@ -185,7 +185,7 @@ impl Calibration {
                 "cx",
                 format!(
                     "optical centre x = {} must lie inside the image (0, {w})",
-                    file.cx
+                    crate::model::fmt_number(file.cx)
                 ),
             ));
         }
@@ -194,7 +194,7 @@ impl Calibration {
                 "cy",
                 format!(
                     "optical centre y = {} must lie inside the image (0, {h})",
-                    file.cy
+                    crate::model::fmt_number(file.cy)
                 ),
             ));
         }
@@ -214,7 +214,10 @@ impl Calibration {
         if !(a.is_finite() && (0.1..=10.0).contains(&a)) {
             return Err(invalid(
                 "pixel_aspect",
-                format!("{a} must be a pixel width / height ratio in [0.1, 10]"),
+                format!(
+                    "{} must be a pixel width / height ratio in [0.1, 10]",
+                    crate::model::fmt_number(a)
+                ),
             ));
         }
         if !(file.theta_max_deg.is_finite()
@@ -223,7 +226,10 @@ impl Calibration {
         {
             return Err(invalid(
                 "theta_max_deg",
-                format!("{}° must satisfy 0° < θmax < 90°", file.theta_max_deg),
+                format!(
+                    "{}° must satisfy 0° < θmax < 90°",
+                    crate::model::fmt_number(file.theta_max_deg)
+                ),
             ));
         }
         let lens = WafLens::new(file.a, file.theta_max_deg.to_radians()).map_err(|e| {

@@ -51,8 +51,11 @@ pub(crate) fn load_config(path: Option<&Path>) -> Result<ViewConfig> {
     let Some(path) = path else {
         return Ok(ViewConfig::default());
     };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("reading view configuration {}", path.display()))?;
+    let text = fovea::calib::ron_error::read_to_string_limited(
+        path,
+        fovea::calib::ron_error::MAX_RON_FILE_BYTES,
+    )
+    .with_context(|| format!("reading view configuration {}", path.display()))?;
     parse_config(&text).with_context(|| format!("in view configuration {}", path.display()))
 }
 

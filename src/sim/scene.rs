@@ -287,13 +287,14 @@ impl Effect {
 /// A problem with a scene file.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
+    /// The file could not be read (the OS error is in the message, not a `#[source]`, so a
+    /// `{:#}` chain prints it once).
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// Why.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file is not a valid scene (syntax, unknown or missing field, wrong type).
     #[error("{path}:{line}:{col}: {message}")]
@@ -327,9 +328,9 @@ impl Scene {
     /// Load and validate a scene file.
     pub fn load(path: &Path) -> Result<LoadedScene, SceneError> {
         let text =
-            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| SceneError::Io {
+            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|error| SceneError::Io {
                 path: path.to_path_buf(),
-                source,
+                error,
             })?;
         Self::parse(&text, path)
     }
@@ -454,7 +455,10 @@ impl Scene {
         if !(0.0..=1.0).contains(&self.background) {
             return Err(invalid(
                 "background",
-                format!("{} must be in [0, 1]", self.background),
+                format!(
+                    "{} must be in [0, 1]",
+                    crate::model::fmt_number(self.background)
+                ),
             ));
         }
         let camera = self.camera(path, invalid)?;
@@ -469,7 +473,10 @@ impl Scene {
                 if *square <= 0.0 {
                     return Err(invalid(
                         "square",
-                        format!("{square} must be a positive size"),
+                        format!(
+                            "{} must be a positive size",
+                            crate::model::fmt_number(*square)
+                        ),
                     ));
                 }
             }
@@ -487,7 +494,13 @@ impl Scene {
             }
             Target::Image { width, .. } => {
                 if *width <= 0.0 {
-                    return Err(invalid("width", format!("{width} must be a positive size")));
+                    return Err(invalid(
+                        "width",
+                        format!(
+                            "{} must be a positive size",
+                            crate::model::fmt_number(*width)
+                        ),
+                    ));
                 }
             }
         }
@@ -497,7 +510,8 @@ impl Scene {
                     return Err(invalid(
                         "distance",
                         format!(
-                            "the target is behind the camera (distance {distance}); it must be > 0"
+                            "the target is behind the camera (distance {}); it must be > 0",
+                            crate::model::fmt_number(*distance)
                         ),
                     ));
                 }
@@ -506,7 +520,10 @@ impl Scene {
                 if *radius <= 0.0 {
                     return Err(invalid(
                         "radius",
-                        format!("cylinder radius {radius} must be positive"),
+                        format!(
+                            "cylinder radius {} must be positive",
+                            crate::model::fmt_number(*radius)
+                        ),
                     ));
                 }
             }
@@ -664,13 +681,19 @@ impl Scene {
                 if *rmax_px <= 0.0 {
                     return Err(invalid(
                         "rmax_px",
-                        format!("{rmax_px} must be a positive number of pixels"),
+                        format!(
+                            "{} must be a positive number of pixels",
+                            crate::model::fmt_number(*rmax_px)
+                        ),
                     ));
                 }
                 if !(0.1..=10.0).contains(pixel_aspect) {
                     return Err(invalid(
                         "pixel_aspect",
-                        format!("{pixel_aspect} must be a pixel width / height ratio in [0.1, 10]"),
+                        format!(
+                            "{} must be a pixel width / height ratio in [0.1, 10]",
+                            crate::model::fmt_number(*pixel_aspect)
+                        ),
                     ));
                 }
                 let center = center.unwrap_or((s.width as f64 / 2.0, s.height as f64 / 2.0));

@@ -80,7 +80,10 @@ pub enum ViewError {
         source: RemapError,
     },
     /// A size field that is zero or too large.
-    #[error("view '{view}': {field} = {value} is invalid: {constraint}")]
+    #[error(
+        "view '{view}': {field} = {} is invalid: {constraint}",
+        crate::model::fmt_number(*value)
+    )]
     InvalidSize {
         /// The view's name.
         view: String,
