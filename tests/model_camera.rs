@@ -133,6 +133,32 @@ proptest! {
     }
 }
 
+proptest! {
+    /// inverse ∘ pose = id, compose = applying one after the other, and directions are
+    /// rotated, not translated.
+    #[test]
+    fn pose_forward_inverse_pairs(
+        axis in (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64),
+        angle in -PI..PI,
+        t in (-1e3..1e3f64, -1e3..1e3f64, -1e3..1e3f64),
+        p in (-1e3..1e3f64, -1e3..1e3f64, -1e3..1e3f64),
+    ) {
+        let axis = DVec3::new(axis.0, axis.1, axis.2);
+        prop_assume!(axis.length() > 1e-3);
+        let a = Pose::new(DQuat::from_axis_angle(axis.normalize(), angle), DVec3::new(t.0, t.1, t.2)).unwrap();
+        let b = Pose::new(DQuat::from_rotation_y(angle * 0.3), DVec3::new(t.2, -t.0, t.1)).unwrap();
+        let p = DVec3::new(p.0, p.1, p.2);
+        let tol = 1e-12 * (1.0 + p.length() + a.translation().length() + b.translation().length());
+        prop_assert!((a.inverse().transform_point(a.transform_point(p)) - p).length() < tol);
+        prop_assert!((a.transform_point(a.inverse().transform_point(p)) - p).length() < tol);
+        prop_assert!((a.compose(&b).transform_point(p) - a.transform_point(b.transform_point(p))).length() < tol);
+        prop_assert!((a.compose(&a.inverse()).transform_point(p) - p).length() < tol);
+        let d = a.transform_direction(p);
+        prop_assert!((d.length() - p.length()).abs() < tol);
+        prop_assert!((a.transform_point(p) - d - a.translation()).length() < tol);
+    }
+}
+
 #[test]
 fn the_projection_is_the_papers_formula_away_from_the_axis() {
     let cam = waf_camera(1.2);

@@ -315,3 +315,20 @@ pub(crate) fn check_between(
         ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::fmt_number;
+
+    #[test]
+    fn numbers_switch_to_exponent_form_when_huge_or_tiny() {
+        assert_eq!(fmt_number(1e300), "1e300");
+        assert_eq!(fmt_number(-1e-300), "-1e-300");
+        assert_eq!(fmt_number(470.0), "470");
+        assert_eq!(fmt_number(0.25), "0.25");
+        assert_eq!(fmt_number(0.0), "0");
+        assert_eq!(fmt_number(f64::NAN), "NaN");
+        assert_eq!(fmt_number(123456789.0), "123456789");
+        assert_eq!(fmt_number(1.5e9), "1.5e9");
+    }
+}
