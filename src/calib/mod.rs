@@ -72,12 +72,14 @@ pub struct CalibrationFile {
 }
 
 /// A validated calibration: the file's values and the camera they describe.
+///
+/// The fields are private so that the values, the lens and the camera cannot drift apart
+/// after validation: change a calibration by editing a [`CalibrationFile`] and validating
+/// it again.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Calibration {
-    /// The values as written.
-    pub file: CalibrationFile,
-    /// The lens polynomial (validated strictly increasing on `[0, θmax]`, r(θmax) = 1).
-    pub lens: WafLens,
+    file: CalibrationFile,
+    lens: WafLens,
     camera: Camera,
 }
 
@@ -287,6 +289,16 @@ impl Calibration {
         };
         let origin = PathBuf::from(format!("<fit: {description}>"));
         Self::validate(file, "", &origin)
+    }
+
+    /// The values as written.
+    pub fn file(&self) -> &CalibrationFile {
+        &self.file
+    }
+
+    /// The lens polynomial (validated strictly increasing on `[0, θmax]`, r(θmax) = 1).
+    pub fn lens(&self) -> &WafLens {
+        &self.lens
     }
 
     /// The camera this calibration describes.
