@@ -6,14 +6,16 @@ use glam::DVec2;
 use std::f64::consts::FRAC_PI_2;
 
 /// Maps a ray (incident angle θ, azimuth φ) to a position in an image and back, in the
-/// image frame (x right, y down, pixel centres at `+0.5`; φ from +x towards +y).
+/// image frame (x right, y down, pixel centres at `+0.5`; φ from +x towards +y): what a
+/// view samples from. The method names differ from [`Camera`]'s `project` (a 3D point) and
+/// `unproject` (a unit ray) on purpose: these take and give angles.
 pub trait Projector: std::fmt::Debug + Send + Sync {
     /// Image size `(width, height)`, pixels.
     fn size(&self) -> (usize, usize);
     /// The image position of the ray `(θ, φ)`, or `None` outside the field of view.
-    fn project(&self, theta: f64, phi: f64) -> Option<[f64; 2]>;
+    fn position_of_ray(&self, theta: f64, phi: f64) -> Option<[f64; 2]>;
     /// The ray `(θ, φ)` seen at image position `(u, v)`, or `None` outside the field.
-    fn unproject(&self, u: f64, v: f64) -> Option<(f64, f64)>;
+    fn ray_at(&self, u: f64, v: f64) -> Option<(f64, f64)>;
 }
 
 /// The model's camera is the views' input: a lens behind an optical centre.
@@ -22,11 +24,11 @@ impl Projector for Camera {
         Camera::size(self)
     }
 
-    fn project(&self, theta: f64, phi: f64) -> Option<[f64; 2]> {
+    fn position_of_ray(&self, theta: f64, phi: f64) -> Option<[f64; 2]> {
         self.project_angles(theta, phi).ok().map(|p| p.to_array())
     }
 
-    fn unproject(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+    fn ray_at(&self, u: f64, v: f64) -> Option<(f64, f64)> {
         self.unproject_angles(DVec2::new(u, v)).ok()
     }
 }
@@ -55,7 +57,7 @@ impl Projector for PlanarTarget {
         (self.width, self.height)
     }
 
-    fn project(&self, theta: f64, phi: f64) -> Option<[f64; 2]> {
+    fn position_of_ray(&self, theta: f64, phi: f64) -> Option<[f64; 2]> {
         if !(0.0..FRAC_PI_2).contains(&theta) {
             return None;
         }
@@ -67,7 +69,7 @@ impl Projector for PlanarTarget {
         ])
     }
 
-    fn unproject(&self, u: f64, v: f64) -> Option<(f64, f64)> {
+    fn ray_at(&self, u: f64, v: f64) -> Option<(f64, f64)> {
         let dx = u - self.width as f64 / 2.0;
         let dy = v - self.height as f64 / 2.0;
         let rho = dx.hypot(dy) / self.scale();

@@ -510,7 +510,7 @@ impl<'a> View<'a> {
     /// The input position shown at output position `(x, y)`: the view's map.
     pub fn input_from_output(&self, x: f64, y: f64) -> Option<[f64; 2]> {
         let (theta, phi) = self.ray(x, y)?;
-        self.input.project(theta, phi)
+        self.input.position_of_ray(theta, phi)
     }
 
     /// Build the LUT (every output pixel's input position).
@@ -565,8 +565,7 @@ impl<'a> View<'a> {
         let mut count = crate::remap::try_vec("RF plan", n_out + 1, 0u32)?;
         for y in 0..input.height {
             for x in 0..input.width {
-                let Some((theta, phi)) = self.input.unproject(x as f64 + 0.5, y as f64 + 0.5)
-                else {
+                let Some((theta, phi)) = self.input.ray_at(x as f64 + 0.5, y as f64 + 0.5) else {
                     continue;
                 };
                 if let Some((ring, j)) = self.rf_index(theta, phi) {
@@ -642,7 +641,7 @@ impl<'a> View<'a> {
                     for c in 0..N {
                         let u = x as f64 + (c as f64 + 0.5) / N as f64;
                         let vv = y as f64 + (a as f64 + 0.5) / N as f64;
-                        let Some((theta, phi)) = self.input.unproject(u, vv) else {
+                        let Some((theta, phi)) = self.input.ray_at(u, vv) else {
                             continue;
                         };
                         if let Some((ring, j)) = self.rf_index(theta, phi) {

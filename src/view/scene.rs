@@ -178,7 +178,7 @@ pub fn render(camera: &dyn Projector, kind: PixelKind) -> Result<Image, RemapErr
     let mut img = Image::new(w, h, kind)?;
     let tan_max = SCENE_THETA_MAX.to_radians().tan();
     let sample = |u: f64, v: f64| {
-        let (theta, phi) = camera.unproject(u, v)?;
+        let (theta, phi) = camera.ray_at(u, v)?;
         if theta >= std::f64::consts::FRAC_PI_2 {
             return None;
         }
