@@ -477,3 +477,26 @@ fn odd_width_yuyv_and_uyvy_scenes_are_rejected() {
         .unwrap();
     }
 }
+
+// Issue 10: the simulator scaled a calibration inline with its own aspect rule; it now
+// applies Calibration::for_frame, so another aspect ratio is the same typed error as in
+// `fovea views` and `fovea run`.
+#[test]
+fn a_calibration_of_another_aspect_ratio_is_refused_by_the_one_rule() {
+    let text = std::fs::read_to_string(scene_path("checkerboard-calibration.ron"))
+        .unwrap()
+        .replace("(width: 320, height: 240", "(width: 320, height: 180");
+    match Scene::parse(&text, &scene_path("checkerboard-calibration.ron")) {
+        Err(
+            e @ SceneError::Invalid {
+                field: "Calibration",
+                ..
+            },
+        ) => {
+            let msg = e.to_string();
+            assert!(msg.contains("320×180") && msg.contains("1280×960"), "{msg}");
+        }
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted a 16:9 sensor for a 4:3 calibration"),
+    }
+}
