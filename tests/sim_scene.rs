@@ -371,8 +371,11 @@ fn a_calibration_with_non_square_pixels_is_simulated() {
     assert_eq!(loaded.camera().pixel_aspect(), 0.9);
     let sim = Simulator::new(loaded);
     let (n, median, worst) = corner_errors(&sim);
+    eprintln!(
+        "calibration, aspect 0.9: median {median:.4} px, worst {worst:.4} px over {n} corners"
+    );
     assert!(
-        n >= 30 && worst < 0.15 && median < 0.05,
+        n >= 30 && worst < 0.1 && median < 0.05,
         "{n} {median} {worst}"
     );
     std::fs::remove_dir_all(&dir).ok();
@@ -473,5 +476,28 @@ fn odd_width_yuyv_and_uyvy_scenes_are_rejected() {
             Path::new("ok.ron"),
         )
         .unwrap();
+    }
+}
+
+// Issue 10: the simulator scaled a calibration inline with its own aspect rule; it now
+// applies Calibration::for_frame, so another aspect ratio is the same typed error as in
+// `fovea views` and `fovea run`.
+#[test]
+fn a_calibration_of_another_aspect_ratio_is_refused_by_the_one_rule() {
+    let text = std::fs::read_to_string(scene_path("checkerboard-calibration.ron"))
+        .unwrap()
+        .replace("(width: 320, height: 240", "(width: 320, height: 180");
+    match Scene::parse(&text, &scene_path("checkerboard-calibration.ron")) {
+        Err(
+            e @ SceneError::Invalid {
+                field: "Calibration",
+                ..
+            },
+        ) => {
+            let msg = e.to_string();
+            assert!(msg.contains("320×180") && msg.contains("1280×960"), "{msg}");
+        }
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("accepted a 16:9 sensor for a 4:3 calibration"),
     }
 }
