@@ -96,6 +96,7 @@ const GUEST_CHECKS: &[&str] = &[
     "guest_silent_device_times_out_then_disconnects",
     "guest_stop_start_cycles",
     "guest_negotiation_reports_what_the_driver_chose",
+    "guest_default_capture_streams_at_25_fps",
 ];
 
 #[test]
@@ -1085,4 +1086,19 @@ fn guest_negotiation_reports_what_the_driver_chose() {
     // Frames come at that size.
     let (frames, _, _) = capture(&mut src, 2);
     assert_eq!(frames[1].bytes().len(), info.format.frame_len().unwrap());
+}
+
+/// With no size or rate configured, vivid (whose webcam input runs 3840x2160 far below
+/// 25 fps) is asked for the largest size it streams at >= 25 fps, and frames come at it.
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_default_capture_streams_at_25_fps() {
+    let mut src = open(&CaptureConfig::default());
+    let info = src.stream().clone();
+    let i = info.interval.expect("vivid reports its frame interval");
+    eprintln!("default capture: {} at {:.3} fps", info.format, i.fps());
+    assert!(i.fps() >= 24.9, "{} at {:.3} fps", info.format, i.fps());
+    assert_ne!((info.format.width, info.format.height), (3840, 2160));
+    let (frames, _, _) = capture(&mut src, 3);
+    assert_eq!(frames[2].bytes().len(), info.format.frame_len().unwrap());
 }
