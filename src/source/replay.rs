@@ -12,6 +12,9 @@ use crate::record::{ReadEnd, RecordError, RecordingReader};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+/// The longest wait real-time pacing honours between two frames (see `ReplaySource::due`).
+const MAX_PACING_GAP: Duration = Duration::from_secs(1);
+
 /// How fast a replay delivers frames.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub enum Pacing {
@@ -51,6 +54,8 @@ pub struct ReplaySource {
     /// A frame read but not yet due when the caller's timeout ran out.
     held: Option<(Frame, Instant)>,
     pass: Pass,
+    /// A timestamp jump was logged (once per source).
+    warned_jump: bool,
 }
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -118,6 +123,7 @@ impl ReplaySource {
             delivered_in_pass: 0,
             held: None,
             pass: Pass::default(),
+            warned_jump: false,
         })
     }
 
@@ -165,19 +171,63 @@ impl ReplaySource {
         }
     }
 
+    /// When `frame` is due. Real-time pacing follows the recorded timestamps, except across
+    /// a jump: a frame due more than [`MAX_PACING_GAP`] (or 4 nominal frame intervals, if
+    /// longer) after now, or stamped before the pacing origin — a recording spliced an hour
+    /// apart, a publish time of 2⁶³ — restarts the pacing at that frame instead of
+    /// stalling, logged the first time; so does falling that far behind (silently: a slow
+    /// consumer), instead of bursting to catch up. No input makes the arithmetic overflow.
     fn due(&mut self, frame: &Frame) -> Option<Instant> {
         let now = Instant::now();
         match self.options.pacing {
             Pacing::AsFastAsPossible => None,
             Pacing::RealTime => {
+                let cap = self
+                    .info
+                    .interval
+                    .and_then(|i| i.ns())
+                    .map_or(MAX_PACING_GAP, |ns| {
+                        MAX_PACING_GAP.max(Duration::from_nanos(ns.saturating_mul(4)))
+                    });
                 let (t0, ts0) = *self.origin.get_or_insert((now, frame.timestamp_ns));
-                Some(t0 + Duration::from_nanos(frame.timestamp_ns.saturating_sub(ts0)))
+                let due = frame
+                    .timestamp_ns
+                    .checked_sub(ts0)
+                    .and_then(|d| t0.checked_add(Duration::from_nanos(d)));
+                match due {
+                    Some(due) if due <= now + cap => {
+                        if now.saturating_duration_since(due) > cap {
+                            // Far behind (a consumer slower than the recording): go on
+                            // from here rather than burst to catch up.
+                            self.origin = Some((now, frame.timestamp_ns));
+                            return Some(now);
+                        }
+                        Some(due)
+                    }
+                    _ => {
+                        if !self.warned_jump {
+                            self.warned_jump = true;
+                            tracing::warn!(
+                                "{}: frame {}: its timestamp jumps by more than {:.1} s; \
+                                 pacing restarts there instead of waiting (logged once)",
+                                self.path.display(),
+                                frame.sequence,
+                                cap.as_secs_f64()
+                            );
+                        }
+                        self.origin = Some((now, frame.timestamp_ns));
+                        Some(now)
+                    }
+                }
             }
             Pacing::FixedRate(fps) => {
                 let (t0, _) = *self.origin.get_or_insert((now, 0));
                 let period = if fps > 0.0 { 1.0 / fps } else { 0.0 };
                 let n = self.stats.frames as f64;
-                Some(t0 + Duration::from_secs_f64(period * n))
+                // A rate so low that the time cannot be represented: no pacing, not a panic.
+                Duration::try_from_secs_f64(period * n)
+                    .ok()
+                    .and_then(|d| t0.checked_add(d))
             }
         }
     }
