@@ -1,14 +1,23 @@
-//! Per frame nothing allocates: every kernel's `run` is watched by a counting allocator.
+//! Per frame nothing allocates: every kernel's `run`, and the whole live pipeline
+//! (capture → decode → remap on the view workers → publish to a subscriber and a sink), are
+//! watched by a counting allocator.
 
 // A test crate: helpers outside #[test] functions may unwrap too.
 #![allow(clippy::unwrap_used)]
 
 use fovea::calib::Calibration;
+use fovea::frame::{FourCc, Frame, FrameFormat, FramePool};
+use fovea::pipeline::{
+    Event, Pipeline, Sink, SinkError, SinkInput, SinkItem, SinkReport, Status, ViewFilter,
+};
 use fovea::remap::{Image, InputLayout, Interp, PixelKind};
+use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
 use fovea::view::{View, ViewConfig};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
 struct Counting;
 
@@ -35,8 +44,12 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// The allocation counter is global: tests that read it take turns.
+static SERIAL: Mutex<()> = Mutex::new(());
+
 #[test]
 fn no_kernel_allocates_per_frame() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let text = include_str!("../calib/example-waf.ron");
     let calib = Calibration::from_ron(text, Path::new("example-waf.ron"))
         .unwrap()
@@ -75,4 +88,161 @@ fn no_kernel_allocates_per_frame() {
             }
         }
     }
+}
+
+/// An endless GREY source: one prepared frame, copied into the pipeline's pool each time
+/// (as a driver's buffer is), paced a little so the consumers are sometimes behind.
+struct Endless {
+    stream: StreamInfo,
+    bytes: Vec<u8>,
+    next: u64,
+    stats: SourceStats,
+}
+
+impl FrameSource for Endless {
+    fn stream(&self) -> &StreamInfo {
+        &self.stream
+    }
+    fn start(&mut self) -> Result<(), SourceError> {
+        Ok(())
+    }
+    fn stop(&mut self) -> Result<(), SourceError> {
+        Ok(())
+    }
+    fn next_frame(&mut self, pool: &FramePool, _timeout: Duration) -> Result<Frame, SourceError> {
+        std::thread::sleep(Duration::from_micros(300));
+        let n = self.next;
+        self.next += 1;
+        self.stats.frames += 1;
+        Ok(Frame {
+            sequence: n,
+            timestamp_ns: n * 33_333_333,
+            arrival_unix_ns: n * 33_333_333,
+            format: self.stream.format,
+            data: pool.copy_from(&self.bytes),
+        })
+    }
+    fn stats(&self) -> SourceStats {
+        self.stats
+    }
+}
+
+/// A sink of raw frames and views that only counts (what a sink does is its own business;
+/// the pipeline's feeding of it must not allocate).
+struct Counting2 {
+    seen: Arc<AtomicU64>,
+}
+
+impl Sink for Counting2 {
+    fn name(&self) -> &str {
+        "count"
+    }
+    fn wants(&self) -> SinkInput {
+        SinkInput {
+            raw_frames: true,
+            views: ViewFilter::All,
+            depth: 4,
+        }
+    }
+    fn consume(&mut self, _item: SinkItem) -> Result<(), SinkError> {
+        self.seen.fetch_add(1, Ordering::Relaxed);
+        Ok(())
+    }
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        Ok(SinkReport {
+            kept: 0,
+            summary: String::new(),
+        })
+    }
+}
+
+#[test]
+fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
+    let _turn = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, Path::new("example-waf.ron")).unwrap();
+    let (w, h) = (160u32, 120u32);
+    let cam = calib.scaled_to(w, h).unwrap().camera();
+    let frame = fovea::view::scene::render(&cam, PixelKind::Gray8).unwrap();
+    let mut views = ViewConfig::default();
+    for v in &mut views.views {
+        v.adwaf.rmax_px = 40.0;
+    }
+    let source = Endless {
+        stream: StreamInfo::new("endless", FrameFormat::packed(FourCc::GREY, w, h)),
+        bytes: frame.data.clone(),
+        next: 0,
+        stats: SourceStats::default(),
+    };
+    let mut source = Some(source);
+    let sink_seen = Arc::new(AtomicU64::new(0));
+    let builder = Pipeline::builder()
+        .source_factory(
+            "endless",
+            Box::new(move || match source.take() {
+                Some(s) => Ok(Box::new(s) as Box<dyn FrameSource>),
+                None => Err(SourceError::Unsupported("opened once only".into())),
+            }),
+        )
+        .calibration(calib)
+        .views(views)
+        .parallel_views(true)
+        .sink(Box::new(Counting2 {
+            seen: sink_seen.clone(),
+        }));
+    let sub = builder.subscribe(None, 4);
+    let pipeline = builder.start().unwrap();
+    // The subscriber reads every view, slower than they come at times (a full channel drops
+    // its oldest), so every ring reaches its largest size during the warm-up.
+    let got = Arc::new(AtomicU64::new(0));
+    let quit = Arc::new(AtomicBool::new(false));
+    let reader = {
+        let (got, quit) = (got.clone(), quit.clone());
+        std::thread::spawn(move || {
+            let mut k = 0u64;
+            while !quit.load(Ordering::Relaxed) {
+                match sub.recv_timeout(Duration::from_millis(50)) {
+                    Some(Event::Frame(v)) => {
+                        k += 1;
+                        if k % 3 == 0 {
+                            std::thread::sleep(Duration::from_micros(700));
+                        }
+                        got.fetch_add(1, Ordering::Relaxed);
+                        drop(v);
+                    }
+                    Some(Event::Status(Status::Stopped)) => break,
+                    _ => {}
+                }
+            }
+            sub
+        })
+    };
+    let wait_for = |n: u64| {
+        let deadline = Instant::now() + Duration::from_secs(60);
+        while got.load(Ordering::Relaxed) < n {
+            assert!(Instant::now() < deadline, "the pipeline stalled");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    };
+    wait_for(1500);
+    let before = ALLOCS.load(Ordering::Relaxed);
+    let frames_before = sink_seen.load(Ordering::Relaxed);
+    wait_for(1500 + 2500);
+    let after = ALLOCS.load(Ordering::Relaxed);
+    let frames_after = sink_seen.load(Ordering::Relaxed);
+    quit.store(true, Ordering::Relaxed);
+    let stats = pipeline.stop();
+    let sub = reader.join().unwrap();
+    let views = 5u64;
+    let frames = (frames_after - frames_before) / (views + 1);
+    assert!(frames >= 100, "only {frames} frames in the window");
+    assert_eq!(
+        after - before,
+        0,
+        "{} allocations over about {frames} frames (2500 view frames read) through \
+         capture, decode, remap and publish; {}",
+        after - before,
+        stats.line()
+    );
+    drop(sub);
 }

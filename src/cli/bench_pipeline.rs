@@ -1,17 +1,25 @@
 //! `fovea bench pipeline`: throughput, latency and memory of the live pipeline, replaying
-//! the bundled recordings as fast as possible. Figures are reported, and compared as
-//! ratios within the run (8 subscribers against 1, memory late against early), never
-//! asserted as timings.
+//! the bundled recordings as fast as possible; then the 1280×960 GREY recording paced at
+//! 30 fps: capture-to-publish latency against the sum of the views' single-threaded kernel
+//! times measured in the same run, and the delay of frames around reconfigurations.
+//! Figures are reported, and compared as ratios within the run (8 subscribers against 1,
+//! memory late against early, latency over kernels), never asserted as timings.
 
 use super::run_cmd::{data_file, DEFAULT_CALIBRATION};
 use super::{print_json, print_out, table};
 use anyhow::{Context, Result};
 use clap::Args;
 use fovea::calib::Calibration;
-use fovea::pipeline::{Event, Pipeline, Stats, Status};
+use fovea::frame::decode::{decode_into, OutputFormat};
+use fovea::frame::FramePool;
+use fovea::pipeline::{Event, Pipeline, Stats, Status, ViewSet, ViewSetOptions};
+use fovea::record::RecordingReader;
+use fovea::remap::{Image, ImageRef, PixelKind};
 use fovea::source::replay::Pacing;
 use fovea::source::{OpenOptions, SourceSpec};
+use fovea::view::ViewConfig;
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -29,9 +37,51 @@ pub struct PipelineArgs {
     /// Frames of the memory soak run (8 subscribers, 640×480).
     #[arg(long, default_value_t = 3000)]
     soak_frames: u64,
+    /// Frames of the paced (30 fps, 1280×960) latency run, and of the reload run.
+    #[arg(long, default_value_t = 300)]
+    paced_frames: u64,
+    /// Reconfigurations during the reload run (one a second).
+    #[arg(long, default_value_t = 8)]
+    reloads: u32,
+    /// Skip the as-fast-as-possible runs and the soak (paced figures only).
+    #[arg(long)]
+    paced_only: bool,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+/// The paced figures: latency at 30 fps against the kernels, and reloads.
+#[derive(Debug, Serialize)]
+struct Paced {
+    input: String,
+    fps: f64,
+    frames: u64,
+    /// Frames the pipeline lost (queue drops) in the steady run.
+    dropped: u64,
+    latency_ms_p50: f64,
+    latency_ms_p99: f64,
+    latency_ms_max: f64,
+    /// Each default view's single-threaded kernel time on one frame (median of 15), ms.
+    kernel_ms: Vec<(String, f64)>,
+    kernels_sum_ms: f64,
+    /// p50 latency over Σ kernels (target ≤ 1.25).
+    p50_over_kernels: f64,
+    reload: Reload,
+}
+
+#[derive(Debug, Serialize)]
+struct Reload {
+    reconfigurations: u64,
+    /// Time one reconfigure call took (building the new LUTs on the calling thread), ms.
+    reconfigure_ms_max: f64,
+    frames: u64,
+    dropped: u64,
+    /// Largest capture-to-publish latency of a frame published while a reconfigure call
+    /// was running or within two frame intervals after, in frame intervals (target ≤ 2).
+    max_delay_intervals_around_reload: f64,
+    /// Largest over every frame of the run, in frame intervals.
+    max_delay_intervals_overall: f64,
 }
 
 #[derive(Debug, Serialize)]
@@ -62,7 +112,175 @@ struct Report {
     runs: Vec<Row>,
     /// fps with 8 subscribers (one slow) over fps with 1, per input.
     fps_ratio_8_over_1: Vec<(String, f64)>,
-    soak: Soak,
+    soak: Option<Soak>,
+    paced: Paced,
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Each view's kernel on the recording's first frame, single-threaded: (name, median ms).
+fn kernel_times(input: &Path, calib: &Calibration) -> Result<Vec<(String, f64)>> {
+    let mut reader = RecordingReader::open(input)?;
+    let pool = FramePool::new(2);
+    let frame = reader
+        .next_frame(&pool)?
+        .with_context(|| format!("{}: no frame", input.display()))?
+        .frame;
+    let (w, h) = (frame.format.width, frame.format.height);
+    let mut decoded = vec![0u8; OutputFormat::Gray8.len(w, h)];
+    decode_into(
+        &frame.format,
+        frame.bytes(),
+        OutputFormat::Gray8,
+        &mut decoded,
+    )?;
+    let set = ViewSet::build(
+        calib,
+        &ViewConfig::default(),
+        w,
+        h,
+        ViewSetOptions::default(),
+    )?;
+    let src = ImageRef::packed(&decoded, w as usize, h as usize, PixelKind::Gray8)?;
+    let mut out = Vec::new();
+    for view in set.views() {
+        let (vw, vh) = view.size();
+        let mut img = Image::new(vw, vh, PixelKind::Gray8)?;
+        view.plan().run(&src, &mut img.as_mut())?; // warm the caches
+        let mut times: Vec<f64> = (0..15)
+            .map(|_| {
+                let t = Instant::now();
+                let r = view.plan().run(&src, &mut img.as_mut());
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                if r.is_err() {
+                    f64::NAN
+                } else {
+                    ms
+                }
+            })
+            .collect();
+        out.push((view.name().to_string(), median(&mut times)));
+    }
+    Ok(out)
+}
+
+fn paced_options(fps: f64) -> OpenOptions {
+    let mut options = OpenOptions::default();
+    options.replay.pacing = Pacing::FixedRate(fps);
+    options.replay.looping = true;
+    options
+}
+
+/// The paced run: `frames` at `fps`, default views, one subscriber to every view.
+fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result<Paced> {
+    let fps = 30.0;
+    let interval_ms = 1e3 / fps;
+    let kernel_ms = kernel_times(input, calib)?;
+    let kernels_sum_ms: f64 = kernel_ms.iter().map(|k| k.1).sum();
+
+    let pipeline = Pipeline::builder()
+        .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
+        .calibration(calib.clone())
+        .max_frames(frames)
+        .start()
+        .with_context(|| format!("replaying {}", input.display()))?;
+    let sub = pipeline.subscribe(None, 64);
+    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
+        if let Event::Status(Status::Stopped) = e {
+            break;
+        }
+    }
+    let steady = pipeline.stop();
+    let ms = |v: Option<f64>| v.unwrap_or(f64::NAN);
+
+    // The reload run: reconfigure once a second with the same calibration and views (a
+    // reconfiguration rebuilds every LUT whatever changed, so this is the full cost).
+    let reload_frames = (u64::from(reloads) + 1) * fps as u64;
+    let pipeline = Pipeline::builder()
+        .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
+        .calibration(calib.clone())
+        .max_frames(reload_frames)
+        .start()?;
+    let sub = pipeline.subscribe(None, 256);
+    let handle = pipeline.handle();
+    let views = ViewConfig::default();
+    let c = calib.clone();
+    let reloader = std::thread::spawn(move || {
+        let mut windows = Vec::new();
+        for _ in 0..reloads {
+            std::thread::sleep(Duration::from_secs(1));
+            let start = fovea::frame::unix_now_ns();
+            let t = Instant::now();
+            if handle.reconfigure(&c, &views).is_err() {
+                break;
+            }
+            windows.push((
+                start,
+                fovea::frame::unix_now_ns(),
+                t.elapsed().as_secs_f64(),
+            ));
+        }
+        windows
+    });
+    // Per frame: its latest view's latency and publication time.
+    let mut per_frame: BTreeMap<u64, (u64, u64)> = BTreeMap::new();
+    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
+        match e {
+            Event::Frame(v) => {
+                let e = per_frame.entry(v.sequence).or_insert((0, 0));
+                e.0 = e.0.max(v.latency_ns);
+                e.1 = e.1.max(v.published_unix_ns);
+            }
+            Event::Status(Status::Stopped) => break,
+            Event::Status(_) => {}
+        }
+    }
+    let windows = reloader.join().unwrap_or_default();
+    let reload_stats = pipeline.stop();
+    let slack_ns = (2.0 * interval_ms * 1e6) as u64;
+    let intervals = |ns: u64| ns as f64 / 1e6 / interval_ms;
+    let around = per_frame
+        .values()
+        .filter(|(_, at)| {
+            windows
+                .iter()
+                .any(|(s, e, _)| *at >= *s && *at <= e.saturating_add(slack_ns))
+        })
+        .map(|(l, _)| intervals(*l))
+        .fold(0.0, f64::max);
+    let overall = per_frame
+        .values()
+        .map(|(l, _)| intervals(*l))
+        .fold(0.0, f64::max);
+    let p50 = ms(steady.latency_ms_p50);
+    Ok(Paced {
+        input: input
+            .file_name()
+            .map_or(String::new(), |n| n.to_string_lossy().into_owned()),
+        fps,
+        frames: steady.frames_out,
+        dropped: steady.dropped_queue,
+        latency_ms_p50: p50,
+        latency_ms_p99: ms(steady.latency_ms_p99),
+        latency_ms_max: ms(steady.latency_ms_max),
+        kernel_ms,
+        kernels_sum_ms,
+        p50_over_kernels: p50 / kernels_sum_ms,
+        reload: Reload {
+            reconfigurations: reload_stats.reconfigurations,
+            reconfigure_ms_max: windows.iter().map(|w| w.2 * 1e3).fold(0.0, f64::max),
+            frames: reload_stats.frames_out,
+            dropped: reload_stats.dropped_queue,
+            max_delay_intervals_around_reload: around,
+            max_delay_intervals_overall: overall,
+        },
+    })
 }
 
 /// `VmRSS` and `VmHWM` of this process, MiB.
@@ -158,10 +376,14 @@ fn measure(
 }
 
 pub fn run(args: PipelineArgs) -> Result<()> {
+    if args.frames == 0 || args.paced_frames == 0 || (!args.paced_only && args.soak_frames == 0) {
+        anyhow::bail!("--frames, --paced-frames and --soak-frames must be at least 1");
+    }
     let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION))?;
     let mut runs = Vec::new();
     let mut ratios = Vec::new();
-    for input in INPUTS {
+    let fast_inputs: &[&str] = if args.paced_only { &[] } else { &INPUTS };
+    for &input in fast_inputs {
         let path = data_file(input);
         let mut fps = Vec::new();
         for subscribers in [1, 8] {
@@ -175,34 +397,50 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         }
         ratios.push((input.to_string(), fps[1] / fps[0]));
     }
-    eprintln!(
-        "bench pipeline: memory soak, {} frames, 8 subscribers",
-        args.soak_frames
-    );
-    let mut samples = Vec::new();
-    let step = (args.soak_frames / 30).max(1);
-    let mut next = 0;
-    measure(&data_file(INPUTS[0]), &calib, args.soak_frames, 8, |done| {
-        if done >= next {
-            samples.push((done, rss_mib().0));
-            next = done + step;
-        }
-    })?;
-    samples.push((args.soak_frames, rss_mib().0));
-    let early = samples
-        .iter()
-        .find(|(f, _)| *f >= args.soak_frames / 10)
-        .map_or(f64::NAN, |s| s.1);
-    let late = samples.last().map_or(f64::NAN, |s| s.1);
-    let report = Report {
-        runs,
-        fps_ratio_8_over_1: ratios,
-        soak: Soak {
+    let soak = if args.paced_only {
+        None
+    } else {
+        eprintln!(
+            "bench pipeline: memory soak, {} frames, 8 subscribers",
+            args.soak_frames
+        );
+        let mut samples = Vec::new();
+        let step = (args.soak_frames / 30).max(1);
+        let mut next = 0;
+        measure(&data_file(INPUTS[0]), &calib, args.soak_frames, 8, |done| {
+            if done >= next {
+                samples.push((done, rss_mib().0));
+                next = done + step;
+            }
+        })?;
+        samples.push((args.soak_frames, rss_mib().0));
+        let early = samples
+            .iter()
+            .find(|(f, _)| *f >= args.soak_frames / 10)
+            .map_or(f64::NAN, |s| s.1);
+        let late = samples.last().map_or(f64::NAN, |s| s.1);
+        Some(Soak {
             frames: args.soak_frames,
             rss_mib: samples,
             growth_late_over_early: late / early,
             peak_rss_mib: rss_mib().1,
-        },
+        })
+    };
+    eprintln!(
+        "bench pipeline: paced 30 fps, {}, {} frames, then {} reloads",
+        INPUTS[1], args.paced_frames, args.reloads
+    );
+    let paced = paced(
+        &data_file(INPUTS[1]),
+        &calib,
+        args.paced_frames,
+        args.reloads,
+    )?;
+    let report = Report {
+        runs,
+        fps_ratio_8_over_1: ratios,
+        soak,
+        paced,
     };
     if args.json {
         return print_json(&report);
@@ -232,22 +470,62 @@ pub fn run(args: PipelineArgs) -> Result<()> {
             r.slow_subscriber_dropped.to_string(),
         ]);
     }
-    let mut text = String::from(
-        "pipeline: replay as fast as possible, default view set (5 views), one thread per view\n",
-    );
-    text.push_str(&table(&rows));
+    let mut text = String::new();
+    if !report.runs.is_empty() {
+        text.push_str(
+            "pipeline: replay as fast as possible, default view set (5 views), persistent view workers\n",
+        );
+        text.push_str(&table(&rows));
+    }
     for (input, ratio) in &report.fps_ratio_8_over_1 {
         text.push_str(&format!(
             "fps with 8 subscribers (one slow) / fps with 1, {input}: {ratio:.3}\n"
         ));
     }
+    if let Some(soak) = &report.soak {
+        let early = soak
+            .rss_mib
+            .iter()
+            .find(|(f, _)| *f >= soak.frames / 10)
+            .map_or(f64::NAN, |s| s.1);
+        let late = soak.rss_mib.last().map_or(f64::NAN, |s| s.1);
+        text.push_str(&format!(
+            "memory soak, {} frames: RSS {:.1} MiB at 10 % → {:.1} MiB at the end (ratio {:.3}), peak {:.1} MiB\n",
+            soak.frames, early, late, soak.growth_late_over_early, soak.peak_rss_mib
+        ));
+    }
+    let p = &report.paced;
+    let kernels: Vec<String> = p
+        .kernel_ms
+        .iter()
+        .map(|(n, ms)| format!("{n} {ms:.3}"))
+        .collect();
     text.push_str(&format!(
-        "memory soak, {} frames: RSS {:.1} MiB at 10 % → {:.1} MiB at the end (ratio {:.3}), peak {:.1} MiB\n",
-        report.soak.frames,
-        early,
-        late,
-        report.soak.growth_late_over_early,
-        report.soak.peak_rss_mib
+        "paced {} at {} fps, {} frames ({} dropped): capture-to-publish p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms\n\
+         kernels, single-threaded, ms: {} (sum {:.3})\n\
+         p50 / sum of kernels: {:.3} (target <= 1.25); p99 {:.3} ms (target <= 3)\n",
+        p.input,
+        p.fps,
+        p.frames,
+        p.dropped,
+        p.latency_ms_p50,
+        p.latency_ms_p99,
+        p.latency_ms_max,
+        kernels.join(", "),
+        p.kernels_sum_ms,
+        p.p50_over_kernels,
+        p.latency_ms_p99,
+    ));
+    let r = &p.reload;
+    text.push_str(&format!(
+        "reload: {} reconfigurations (each up to {:.0} ms on the calling thread) over {} frames ({} dropped): \
+         max delay around a reload {:.2} frame intervals (target <= 2), over the whole run {:.2}\n",
+        r.reconfigurations,
+        r.reconfigure_ms_max,
+        r.frames,
+        r.dropped,
+        r.max_delay_intervals_around_reload,
+        r.max_delay_intervals_overall,
     ));
     print_out(&text)
 }

@@ -6,7 +6,9 @@ use super::views_cmd::{load_config, parse_interp};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
-use fovea::pipeline::{Event, Pipeline, Stats, Status};
+use fovea::pipeline::{
+    Event, Pipeline, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status, ViewFilter,
+};
 use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::Pacing;
 use fovea::source::sim::SimPacing;
@@ -103,6 +105,58 @@ fn default_source() -> SourceSpec {
     SourceSpec::Replay(rec)
 }
 
+/// `--out-dir`: every view of every N-th frame as a PNG, written under a temporary name
+/// and renamed, so a full disk never leaves a truncated PNG behind.
+struct PngSink {
+    dir: PathBuf,
+    every: u64,
+    written: u64,
+}
+
+impl Sink for PngSink {
+    fn name(&self) -> &str {
+        "png"
+    }
+
+    fn wants(&self) -> SinkInput {
+        SinkInput::views(ViewFilter::All, 64)
+    }
+
+    fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
+        let SinkItem::View(view) = item else {
+            return Ok(());
+        };
+        if view.sequence % self.every.max(1) != 0 {
+            return Ok(());
+        }
+        // View names are checked to be plain file names when the view set is built.
+        let name = format!("{}-{:06}.png", view.view, view.sequence);
+        let tmp = self.dir.join(format!(".{name}.partial.png"));
+        let path = self.dir.join(&name);
+        if let Err(e) = save_png(&view.image, &tmp) {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(SinkError::Other(format!("{e:#}")));
+        }
+        std::fs::rename(&tmp, &path).map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            SinkError::Io {
+                path: path.clone(),
+                op: "rename a PNG into place as",
+                source,
+            }
+        })?;
+        self.written += 1;
+        Ok(())
+    }
+
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        Ok(SinkReport {
+            kept: self.written,
+            summary: format!("wrote {} PNG views to {}", self.written, self.dir.display()),
+        })
+    }
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let source = args.source.clone().unwrap_or_else(default_source);
     let calib_path = args
@@ -144,9 +198,14 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        builder = builder.sink(Box::new(PngSink {
+            dir: dir.clone(),
+            every: args.every,
+            written: 0,
+        }));
     }
-    // Subscribed before the start, so --out-dir gets every frame from the first.
-    let sub = builder.subscribe(None, 64);
+    // Status only (no views): the sinks take the frames.
+    let sub = builder.subscribe(Some(&[]), 64);
     let pipeline = builder
         .start()
         .with_context(|| format!("starting the pipeline on {source}"))?;
@@ -164,41 +223,24 @@ pub fn run(args: RunArgs) -> Result<()> {
         let _ = ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst));
     }
     let mut last_print = Instant::now();
-    let mut saved = 0u64;
-    let mut statuses = Vec::new();
     loop {
         if interrupted.load(Ordering::SeqCst) {
             eprintln!("fovea run: interrupted; stopping");
             break;
         }
-        match sub.recv_timeout(Duration::from_millis(100)) {
-            Some(Event::Frame(view)) => {
-                if let Some(dir) = &args.out_dir {
-                    if view.sequence % args.every.max(1) == 0 {
-                        let path = dir.join(format!("{}-{:06}.png", view.view, view.sequence));
-                        save_png(&view.image, &path)?;
-                        saved += 1;
-                    }
+        if let Some(Event::Status(status)) = sub.recv_timeout(Duration::from_millis(100)) {
+            match &status {
+                Status::Disconnected { reason } => {
+                    eprintln!("fovea run: source lost ({reason}); reconnecting")
                 }
+                Status::Reconnected(s) => eprintln!("fovea run: reconnected: {}", s.format),
+                Status::ViewsFailed { reason } => eprintln!("fovea run: {reason}"),
+                // Sink failures and panics are reported once, at the end, with what was kept.
+                _ => {}
             }
-            Some(Event::Status(status)) => {
-                match &status {
-                    Status::Disconnected { reason } => {
-                        eprintln!("fovea run: source lost ({reason}); reconnecting")
-                    }
-                    Status::Reconnected(s) => eprintln!("fovea run: reconnected: {}", s.format),
-                    Status::ViewsFailed { reason } | Status::RecordingFailed { reason } => {
-                        eprintln!("fovea run: {reason}")
-                    }
-                    _ => {}
-                }
-                let stopped = status == Status::Stopped;
-                statuses.push(status);
-                if stopped {
-                    break;
-                }
+            if status == Status::Stopped {
+                break;
             }
-            None => {}
         }
         if last_print.elapsed() >= Duration::from_secs(1) {
             eprintln!("{}", pipeline.stats().line());
@@ -206,24 +248,15 @@ pub fn run(args: RunArgs) -> Result<()> {
         }
     }
     let stats: Stats = pipeline.stop();
-    // Every view already published and waiting is still written.
-    while let Some(Event::Frame(view)) = sub.recv_timeout(Duration::from_millis(0)) {
-        if let Some(dir) = &args.out_dir {
-            if view.sequence % args.every.max(1) == 0 {
-                save_png(
-                    &view.image,
-                    &dir.join(format!("{}-{:06}.png", view.view, view.sequence)),
-                )?;
-                saved += 1;
-            }
-        }
-    }
     eprintln!("fovea run: done. {}", stats.line());
-    if let Some(dir) = &args.out_dir {
-        eprintln!("fovea run: wrote {saved} PNG views to {}", dir.display());
+    for sink in &stats.sinks {
+        if let (Some(report), None) = (&sink.report, &sink.error) {
+            eprintln!("fovea run: {}", report.summary);
+        }
     }
     if args.json {
         super::print_json(&stats)?;
     }
+    stats.result()?;
     Ok(())
 }

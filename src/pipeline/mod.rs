@@ -1,21 +1,40 @@
-//! The live pipeline: a capture thread feeding calibrated views to any number of
-//! subscribers, the same code for a camera, a recording or a simulated scene.
+//! The live pipeline, and the main entry point for embedding fovea in a program: a capture
+//! thread feeding calibrated views to any number of subscribers and sinks, the same code
+//! for a camera, a recording or a simulated scene, reconfigurable while it runs.
 //!
 //! ```text
-//! FrameSource ──capture thread──▶ bounded queue (drop oldest) ──processing thread──▶ Publisher
-//!   dequeue, copy into a pooled       newest frame wins,        decode, every view     one bounded
-//!   buffer, stamp; reopen with        every drop counted        from its prebuilt LUT  channel per
-//!   backoff on Disconnected                 │                   (views in parallel)    subscriber
-//!                                           └──▶ recorder thread (optional, raw frames to MCAP)
+//! FrameSource ─capture thread─▶ bounded queue ──▶ processing thread + view workers ──▶ Publisher
+//!  dequeue, copy into a pooled   (drop oldest,     decode once; every view of the        one bounded
+//!  buffer, stamp; reopen with     drops counted)   current ViewSet from its prebuilt     channel per
+//!  backoff on Disconnected                         LUT, on persistent workers, into      subscriber
+//!        │                                         recycled output frames                and per sink
+//!        │                                                 ▲                                 │
+//!        │            reconfigure(calibration, views):     │ swapped in between two frames   │
+//!        │            the new ViewSet is built on the ─────┘ (ViewsChanged / ViewsMissing)   │
+//!        │            caller's thread, checked first                                          ▼
+//!        └──── raw frames ─────────────────────────────────────────────────▶ Sinks, one thread each:
+//!                                                                            recorder (MCAP), PNG writer,
+//!                                                                            network publisher, …
 //! ```
 //!
 //! Everything that crosses threads is immutable and shared: frames as `Arc<Frame>`, views
 //! as `Arc<ViewFrame>`, so a view is made once and read by every subscriber without copies.
+//! In steady state nothing is spawned or allocated per frame: the view workers are
+//! persistent, and every frame and view buffer is recycled once its last reader drops it.
+//!
+//! Nothing here may block the capture thread: subscribers and sinks each have a bounded
+//! channel that loses its own oldest frames (counted) when they fall behind. A sink that
+//! fails, or any pipeline thread that panics, is reported once, in [`Stats`] and in
+//! [`Stats::result`], and the rest goes on.
+//!
+//! This module owns threads and channels; it does no maths of its own (views come from
+//! [`view`](crate::view), kernels from [`remap`](crate::remap)) and touches files only
+//! through sinks and sources.
 //!
 //! # Embedding
 //! ```no_run
 //! use fovea::calib::Calibration;
-//! use fovea::pipeline::{Event, Pipeline};
+//! use fovea::pipeline::{Event, Pipeline, Status};
 //! use fovea::source::SourceSpec;
 //! use fovea::view::ViewConfig;
 //! use std::time::Duration;
@@ -23,39 +42,57 @@
 //! let calib = Calibration::load("calib/example-waf.ron".as_ref())?;
 //! let pipeline = Pipeline::builder()
 //!     .source("v4l2:/dev/video0".parse::<SourceSpec>()?, Default::default())
-//!     .calibration(calib)
+//!     .calibration(calib.clone())
 //!     .views(ViewConfig::default())
 //!     .start()?;
 //! let fovea_only = pipeline.subscribe(Some(&["fovea"]), 4);
+//! // Later, from any thread: new calibration or views, subscribers stay subscribed.
+//! let handle = pipeline.handle();
+//! handle.reconfigure(&calib, &ViewConfig::default())?;
 //! while let Some(event) = fovea_only.recv_timeout(Duration::from_secs(1)) {
-//!     if let Event::Frame(view) = event {
-//!         println!("{} #{}: {}×{}", view.view, view.sequence, view.image.width, view.image.height);
+//!     match event {
+//!         Event::Frame(view) => {
+//!             println!("{} #{}: {}×{}", view.view, view.sequence, view.image.width, view.image.height)
+//!         }
+//!         Event::Status(Status::ViewsMissing { views }) => println!("no longer published: {views:?}"),
+//!         Event::Status(_) => {}
 //!     }
 //! }
 //! let stats = pipeline.stop();
+//! stats.result()?; // a failed sink or a panicked thread is an error here
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod process;
 mod publisher;
+mod ring;
+mod sink;
 mod stats;
+mod viewset;
 
 pub use publisher::{SubscriberStats, Subscription};
-pub use stats::Stats;
+pub use sink::{
+    RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, SinkStats, ViewFilter,
+};
+pub use stats::{RunFailed, Stats};
+pub use viewset::{BuiltView, ViewSet, ViewSetError, ViewSetOptions, ViewsChange, MAX_VIEWS};
 
 use crate::calib::{CalibError, Calibration};
-use crate::frame::decode::{Decoder, OutputFormat};
-use crate::frame::{Frame, FrameFormat, FramePool};
-use crate::record::RecordError;
-use crate::record::{Recorder, RecorderOptions};
-use crate::remap::{Image, ImageRef, InputLayout, Interp, PixelKind, Remapper};
+use crate::frame::{FourCc, Frame, FrameFormat, FramePool, PooledBuf};
+use crate::record::RecorderOptions;
+use crate::remap::{Interp, PixelKind};
 use crate::source::{self, FrameSource, OpenOptions, SourceError, SourceSpec, StreamInfo};
-use crate::view::{View, ViewConfig, ViewError, ViewSpec};
+use crate::view::{ViewConfig, ViewSpec};
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
-use publisher::Publisher;
+use process::{panic_message, CurrentFormat, ProcessCtx, Reload};
+use publisher::{lock, Feed, Publisher};
+use ring::ArcRing;
+use sink::{SinkFeed, SinkShared};
 use stats::Counters;
+use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, PoisonError};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -83,12 +120,13 @@ pub struct ViewFrame {
     pub latency_ns: u64,
     /// When this view was published, ns since the Unix epoch.
     pub published_unix_ns: u64,
-    /// The view's name (as in the view configuration).
-    pub view: String,
+    /// The view's name (as in the view configuration), shared by every frame of the view.
+    pub view: Arc<str>,
     /// The parameters that made it.
     pub spec: Arc<ViewSpec>,
-    /// The pixels.
-    pub image: Image,
+    /// The pixels (a recycled buffer: it goes back to the pipeline when the last `Arc` of
+    /// this frame is dropped).
+    pub image: crate::remap::Image,
 }
 
 /// A change of the pipeline's state, sent to every subscriber in order with the frames.
@@ -105,15 +143,34 @@ pub enum Status {
     Reconnected(StreamInfo),
     /// The source ended (a recording without looping, or the frame limit).
     EndOfStream,
-    /// The views could not be built for a frame format; frames of it are skipped.
+    /// Views could not be built for a frame size (its frames are skipped), or a view could
+    /// not be rendered (counted in [`Stats::views_failed`]); sent once per distinct cause.
     ViewsFailed {
-        /// Why.
+        /// Why, with the view's name.
         reason: String,
     },
-    /// The recorder failed; recording stopped, the pipeline goes on.
-    RecordingFailed {
-        /// Why.
+    /// A new view set is in place from the next frame on (after
+    /// [`PipelineHandle::reconfigure`]).
+    ViewsChanged(ViewsChange),
+    /// Views this subscriber asked for are not published (any more, or never were); sent
+    /// only to the subscribers concerned.
+    ViewsMissing {
+        /// The names asked for and not in the view set.
+        views: Vec<String>,
+    },
+    /// A sink failed; it is fed no more, the pipeline goes on.
+    SinkFailed {
+        /// The sink's name.
+        sink: String,
+        /// Why, every cause once.
         reason: String,
+    },
+    /// A pipeline thread panicked; the run is failed ([`Stats::result`]).
+    ThreadPanicked {
+        /// Which thread (`capture`, `processing`).
+        thread: String,
+        /// The panic message.
+        message: String,
     },
     /// The pipeline stopped; no more events follow.
     Stopped,
@@ -140,20 +197,43 @@ pub enum PipelineError {
     /// The calibration does not fit the source's frames.
     #[error(transparent)]
     Calibration(#[from] CalibError),
-    /// A view could not be built.
+    /// The view set is invalid for the source's frames.
     #[error(transparent)]
-    View(#[from] ViewError),
-    /// The recording could not be created.
-    #[error(transparent)]
-    Record(#[from] RecordError),
+    Views(#[from] ViewSetError),
+    /// A sink could not start.
+    #[error("sink '{sink}' cannot start")]
+    Sink {
+        /// The sink's name.
+        sink: String,
+        /// Why.
+        #[source]
+        source: SinkError,
+    },
     /// A thread could not be started.
-    #[error("pipeline: cannot start the {what} thread: {source}")]
+    #[error("pipeline: cannot start the {what} thread")]
     Thread {
         /// Which thread.
         what: &'static str,
         /// The OS error.
+        #[source]
         source: std::io::Error,
     },
+}
+
+/// Why a reconfiguration was not applied. In every case the running configuration is
+/// untouched.
+#[derive(Debug, thiserror::Error)]
+pub enum ReconfigureError {
+    /// The new calibration or views are invalid.
+    #[error("the new configuration was rejected; the running one goes on")]
+    Invalid(#[source] ViewSetError),
+    /// The pipeline has stopped.
+    #[error("the pipeline has stopped; nothing to reconfigure")]
+    Stopped,
+    /// The processing thread did not take the new views in time (it will, at its next
+    /// frame, unless it is stuck).
+    #[error("the processing thread did not take the new views within {0:?}")]
+    Timeout(Duration),
 }
 
 /// Configures and starts a [`Pipeline`].
@@ -162,15 +242,13 @@ pub struct PipelineBuilder {
     factory: Option<(String, SourceFactory)>,
     calibration: Option<Calibration>,
     views: ViewConfig,
-    interp: Interp,
-    output: PixelKind,
-    fill: u8,
+    options: ViewSetOptions,
     queue_depth: usize,
     frame_timeout: Duration,
     backoff: (Duration, Duration),
     max_frames: Option<u64>,
     parallel_views: bool,
-    record: Option<PathBuf>,
+    sinks: Vec<Box<dyn Sink>>,
     lossless: bool,
 }
 
@@ -181,15 +259,13 @@ impl Default for PipelineBuilder {
             factory: None,
             calibration: None,
             views: ViewConfig::default(),
-            interp: Interp::FIXED,
-            output: PixelKind::Gray8,
-            fill: 0,
+            options: ViewSetOptions::default(),
             queue_depth: 2,
             frame_timeout: Duration::from_millis(500),
             backoff: (Duration::from_millis(50), Duration::from_secs(2)),
             max_frames: None,
             parallel_views: true,
-            record: None,
+            sinks: Vec::new(),
             lossless: false,
         }
     }
@@ -225,19 +301,19 @@ impl PipelineBuilder {
     /// The sampling kernel for every view (RF views always average their footprint with
     /// `Area`).
     pub fn interp(mut self, interp: Interp) -> Self {
-        self.interp = interp;
+        self.options.interp = interp;
         self
     }
 
     /// Decode to Gray8 (default) or Rgb8.
     pub fn output(mut self, kind: PixelKind) -> Self {
-        self.output = kind;
+        self.options.output = kind;
         self
     }
 
     /// Grey level outside the field of view.
     pub fn fill(mut self, fill: u8) -> Self {
-        self.fill = fill;
+        self.options.fill = fill;
         self
     }
 
@@ -265,7 +341,8 @@ impl PipelineBuilder {
         self
     }
 
-    /// Compute the views of a frame in parallel (default) or one after another.
+    /// Render the views of a frame on several cores (default: persistent workers, one per
+    /// core besides the processing thread) or all on the processing thread.
     pub fn parallel_views(mut self, parallel: bool) -> Self {
         self.parallel_views = parallel;
         self
@@ -288,13 +365,21 @@ impl PipelineBuilder {
         )
     }
 
-    /// Also record the raw frames to an MCAP file.
-    pub fn record(mut self, path: PathBuf) -> Self {
-        self.record = Some(path);
+    /// Feed a sink (its own thread and bounded channel; see [`Sink`]).
+    pub fn sink(mut self, sink: Box<dyn Sink>) -> Self {
+        self.sinks.push(sink);
         self
     }
 
-    /// Open the source, build the views, start the threads.
+    /// Also record the raw frames to an MCAP file (a [`RecorderSink`]).
+    pub fn record(self, path: PathBuf) -> Self {
+        self.sink(Box::new(RecorderSink::new(
+            &path,
+            RecorderOptions::default(),
+        )))
+    }
+
+    /// Open the source, build the views, open the sinks, start the threads.
     pub fn start(self) -> Result<Pipeline, PipelineError> {
         let (name, mut factory) = self
             .factory
@@ -302,44 +387,93 @@ impl PipelineBuilder {
         let calibration = self
             .calibration
             .ok_or_else(|| PipelineError::Config("no calibration given".into()))?;
-        if self.views.views.is_empty() {
-            return Err(PipelineError::Config("the view set is empty".into()));
-        }
-        let output = match self.output {
-            PixelKind::Gray8 => OutputFormat::Gray8,
-            PixelKind::Rgb8 => OutputFormat::Rgb8,
-        };
         let mut src = factory()?;
         let stream = src.stream().clone();
         // Build the views now, so a calibration or view that cannot work is an error at
         // start, not a silent stream of skipped frames.
-        let specs: Vec<Arc<ViewSpec>> = self.views.views.iter().cloned().map(Arc::new).collect();
-        let viewset = ViewSet::build(
+        let set = ViewSet::build(
             &calibration,
-            &specs,
-            &stream.format,
-            self.interp,
-            output,
-            self.fill,
+            &self.views,
+            stream.format.width,
+            stream.format.height,
+            self.options,
         )?;
-        src.start()?;
-
         let publisher = self.publisher.clone();
-        publisher.set_stream(stream.clone());
         let counters = Arc::new(Mutex::new(Counters::new()));
         let stop = Arc::new(AtomicBool::new(false));
+
+        // Sinks: opened here (an error is a start error), then each on its thread.
+        let mut raw_feeds = Vec::new();
+        let mut sinks = Vec::new();
+        let mut sink_threads = Vec::new();
+        let mut raw_depth = 0;
+        for mut sink in self.sinks {
+            let sink_name = sink.name().to_string();
+            sink.open(&stream).map_err(|source| PipelineError::Sink {
+                sink: sink_name.clone(),
+                source,
+            })?;
+            let wants = sink.wants();
+            let shared = Arc::new(SinkShared::new(&sink_name));
+            let (feed, rx): (SinkFeed, _) = Feed::new(wants.depth, shared.dropped.clone());
+            if wants.raw_frames {
+                raw_feeds.push(feed.clone());
+                raw_depth += wants.depth.max(1);
+            }
+            publisher.add_sink(wants.views.clone(), feed);
+            let thread = {
+                let shared = shared.clone();
+                let publisher = publisher.clone();
+                std::thread::Builder::new()
+                    .name(format!("fovea-sink-{sink_name}"))
+                    .spawn(move || {
+                        let fail = |reason: &str| {
+                            publisher.status(&Status::SinkFailed {
+                                sink: shared.name.clone(),
+                                reason: reason.to_string(),
+                            })
+                        };
+                        let r = catch_unwind(AssertUnwindSafe(|| {
+                            sink::run_sink(sink, rx, &shared, fail)
+                        }));
+                        if let Err(p) = r {
+                            let reason = format!("the sink panicked: {}", panic_message(&*p));
+                            if shared.fail(reason.clone()) {
+                                fail(&reason);
+                            }
+                        }
+                    })
+                    .map_err(|source| PipelineError::Thread {
+                        what: "sink",
+                        source,
+                    })?
+            };
+            sinks.push(shared);
+            sink_threads.push(thread);
+        }
+
+        src.start()?;
+        publisher.set_stream(stream.clone());
+        publisher.set_views(set.names().map(String::from).collect());
         let (tx, rx) = bounded::<Captured>(self.queue_depth);
-        let recorder = match &self.record {
-            Some(path) => Some(RecorderThread::start(path, &stream, &publisher)?),
-            None => None,
+        let format: CurrentFormat = Arc::new(Mutex::new(stream.format));
+        let (control_tx, control_rx) = bounded::<Reload>(1);
+        let handle = PipelineHandle {
+            control: control_tx,
+            format: format.clone(),
+            options: self.options,
+            publisher: publisher.clone(),
         };
         let capture = {
-            let ctx = CaptureCtx {
+            let ring_slots = self.queue_depth + raw_depth + 4;
+            let mut ctx = CaptureCtx {
                 name,
                 factory,
                 tx,
                 oldest: rx.clone(),
-                recorder: recorder.as_ref().map(|r| r.tx.clone()),
+                raw: raw_feeds,
+                ring: ArcRing::new(ring_slots),
+                pool: FramePool::new(ring_slots + 4),
                 publisher: publisher.clone(),
                 counters: counters.clone(),
                 stop: stop.clone(),
@@ -351,26 +485,47 @@ impl PipelineBuilder {
             let stream = stream.clone();
             std::thread::Builder::new()
                 .name("fovea-capture".into())
-                .spawn(move || ctx.run(src, stream))
+                .spawn(move || {
+                    let r = catch_unwind(AssertUnwindSafe(|| ctx.run(src, stream)));
+                    if let Err(p) = r {
+                        // Reported before `ctx` (and with it the queue's sender) goes, so
+                        // subscribers hear of it before `Stopped`.
+                        ctx.panicked("capture", &*p);
+                    }
+                    drop(ctx);
+                })
                 .map_err(|source| PipelineError::Thread {
                     what: "capture",
                     source,
                 })?
         };
         let processing = {
+            let workers = if self.parallel_views {
+                std::thread::available_parallelism()
+                    .map_or(1, |n| n.get())
+                    .clamp(1, 8)
+                    - 1
+            } else {
+                0
+            };
             let ctx = ProcessCtx {
-                calibration,
-                specs,
-                interp: self.interp,
-                output,
-                fill: self.fill,
-                parallel: self.parallel_views,
+                set: Arc::new(set),
+                workers,
                 publisher: publisher.clone(),
                 counters: counters.clone(),
+                control: control_rx,
+                format,
             };
+            let publisher = publisher.clone();
+            let counters = counters.clone();
             std::thread::Builder::new()
                 .name("fovea-process".into())
-                .spawn(move || ctx.run(rx, viewset))
+                .spawn(move || {
+                    if let Err(p) = catch_unwind(AssertUnwindSafe(|| ctx.run(rx))) {
+                        report_panic(&publisher, &counters, "processing", &*p);
+                        publisher.status(&Status::Stopped);
+                    }
+                })
                 .map_err(|source| PipelineError::Thread {
                     what: "processing",
                     source,
@@ -382,9 +537,97 @@ impl PipelineBuilder {
             stop,
             capture: Some(capture),
             processing: Some(processing),
-            recorder,
+            sinks,
+            sink_threads,
+            handle,
             stream,
         })
+    }
+}
+
+fn report_panic(
+    publisher: &Publisher,
+    counters: &Mutex<Counters>,
+    thread: &str,
+    payload: &(dyn std::any::Any + Send),
+) {
+    let message = panic_message(payload);
+    lock(counters)
+        .failures
+        .push(format!("the {thread} thread panicked: {message}"));
+    publisher.status(&Status::ThreadPanicked {
+        thread: thread.to_string(),
+        message,
+    });
+}
+
+/// A cloneable handle on a running pipeline, for other threads (a daemon's reload signal,
+/// a control socket): reconfigure it, subscribe to it.
+#[derive(Clone)]
+pub struct PipelineHandle {
+    control: Sender<Reload>,
+    format: CurrentFormat,
+    options: ViewSetOptions,
+    publisher: Arc<Publisher>,
+}
+
+impl PipelineHandle {
+    /// How long [`reconfigure`](Self::reconfigure) waits for the processing thread.
+    pub const RELOAD_TIMEOUT: Duration = Duration::from_secs(10);
+
+    /// Swap in a new calibration and view set between two frames, every subscriber staying
+    /// subscribed. The LUTs are built here, on the caller's thread, while the pipeline goes
+    /// on with the old ones; an invalid configuration is rejected with the old one still
+    /// running. Returns once the processing thread has the new set: subscribers get
+    /// `ViewsChanged` before its first frame, and a subscriber that asked for a view no
+    /// longer published gets `ViewsMissing`.
+    pub fn reconfigure(
+        &self,
+        calibration: &Calibration,
+        views: &ViewConfig,
+    ) -> Result<ViewsChange, ReconfigureError> {
+        let format = *lock(&self.format);
+        let set = ViewSet::build(
+            calibration,
+            views,
+            format.width,
+            format.height,
+            self.options,
+        )
+        .map_err(ReconfigureError::Invalid)?;
+        self.install(set)
+    }
+
+    /// Swap in a view set built elsewhere (for another input size it is rebuilt for the
+    /// frames' size on the processing thread).
+    pub fn install(&self, set: ViewSet) -> Result<ViewsChange, ReconfigureError> {
+        let (done, applied) = bounded(1);
+        self.control
+            .send_timeout(Reload { set, done }, Self::RELOAD_TIMEOUT)
+            .map_err(|e| match e {
+                crossbeam_channel::SendTimeoutError::Timeout(_) => {
+                    ReconfigureError::Timeout(Self::RELOAD_TIMEOUT)
+                }
+                crossbeam_channel::SendTimeoutError::Disconnected(_) => ReconfigureError::Stopped,
+            })?;
+        applied
+            .recv_timeout(Self::RELOAD_TIMEOUT)
+            .map_err(|e| match e {
+                crossbeam_channel::RecvTimeoutError::Timeout => {
+                    ReconfigureError::Timeout(Self::RELOAD_TIMEOUT)
+                }
+                crossbeam_channel::RecvTimeoutError::Disconnected => ReconfigureError::Stopped,
+            })
+    }
+
+    /// Subscribe (as [`Pipeline::subscribe`]).
+    pub fn subscribe(&self, views: Option<&[&str]>, depth: usize) -> Subscription {
+        let sub = self.publisher.subscribe(
+            views.map(|v| v.iter().map(|s| s.to_string()).collect()),
+            depth,
+        );
+        self.publisher.greet(sub.id());
+        sub
     }
 }
 
@@ -395,7 +638,9 @@ pub struct Pipeline {
     stop: Arc<AtomicBool>,
     capture: Option<JoinHandle<()>>,
     processing: Option<JoinHandle<()>>,
-    recorder: Option<RecorderThread>,
+    sinks: Vec<Arc<SinkShared>>,
+    sink_threads: Vec<JoinHandle<()>>,
+    handle: PipelineHandle,
     stream: StreamInfo,
 }
 
@@ -406,15 +651,25 @@ impl Pipeline {
     }
 
     /// Subscribe to some views (by name; `None`: all) with a channel of `depth` events. The
-    /// first event is `Streaming` with the current stream; frames published before this
-    /// call are not seen (use [`PipelineBuilder::subscribe`] to see every frame).
+    /// first event is `Streaming` with the current stream (then `ViewsMissing` if a name
+    /// asked for is not published); frames published before this call are not seen (use
+    /// [`PipelineBuilder::subscribe`] to see every frame).
     pub fn subscribe(&self, views: Option<&[&str]>, depth: usize) -> Subscription {
-        let sub = self.publisher.subscribe(
-            views.map(|v| v.iter().map(|s| s.to_string()).collect()),
-            depth,
-        );
-        self.publisher.greet(sub.id());
-        sub
+        self.handle.subscribe(views, depth)
+    }
+
+    /// A handle for other threads (reconfigure, subscribe).
+    pub fn handle(&self) -> PipelineHandle {
+        self.handle.clone()
+    }
+
+    /// [`PipelineHandle::reconfigure`] on this pipeline.
+    pub fn reconfigure(
+        &self,
+        calibration: &Calibration,
+        views: &ViewConfig,
+    ) -> Result<ViewsChange, ReconfigureError> {
+        self.handle.reconfigure(calibration, views)
     }
 
     /// The stream the source delivered at start.
@@ -425,10 +680,8 @@ impl Pipeline {
     /// Statistics so far.
     pub fn stats(&self) -> Stats {
         let subs = self.publisher.stats();
-        self.counters
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .snapshot(subs)
+        let sinks = self.sinks.iter().map(|s| s.stats()).collect();
+        lock(&self.counters).snapshot(subs, sinks)
     }
 
     /// Whether the source has ended and every frame is processed.
@@ -436,7 +689,7 @@ impl Pipeline {
         self.processing.as_ref().is_none_or(|h| h.is_finished())
     }
 
-    /// Wait until the source ends and every frame is processed, or `timeout` passes;
+    /// Block until [`is_finished`](Self::is_finished), or `timeout` passes;
     /// whether it finished.
     pub fn wait(&self, timeout: Duration) -> bool {
         let deadline = Instant::now() + timeout;
@@ -450,7 +703,7 @@ impl Pipeline {
     }
 
     /// Stop capture, let processing finish the frames already captured, join every
-    /// thread, finish the recording; the final statistics.
+    /// thread, finish every sink; the final statistics (see [`Stats::result`]).
     pub fn stop(mut self) -> Stats {
         self.shutdown();
         self.stats()
@@ -458,16 +711,27 @@ impl Pipeline {
 
     fn shutdown(&mut self) {
         self.stop.store(true, Ordering::SeqCst);
-        // A thread that panicked has already reported through the panic hook; joining it
-        // must not bring the caller down as well.
-        if let Some(h) = self.capture.take() {
-            let _ = h.join();
+        // Each thread catches its own panic and reports it; a join error is left only for a
+        // panic inside that reporting, which must not bring the caller down as well.
+        for (what, h) in [
+            ("capture", self.capture.take()),
+            ("processing", self.processing.take()),
+        ] {
+            if let Some(h) = h {
+                if h.join().is_err() {
+                    lock(&self.counters)
+                        .failures
+                        .push(format!("the {what} thread panicked"));
+                }
+            }
         }
-        if let Some(h) = self.processing.take() {
-            let _ = h.join();
-        }
-        if let Some(r) = self.recorder.take() {
-            r.finish(&self.publisher);
+        // The capture thread has let go of its feeds; now the publisher does, and each
+        // sink drains its channel and finishes.
+        self.publisher.remove_sinks();
+        for (shared, h) in self.sinks.iter().zip(self.sink_threads.drain(..)) {
+            if h.join().is_err() {
+                shared.fail("the sink thread panicked".into());
+            }
         }
     }
 }
@@ -483,7 +747,11 @@ struct CaptureCtx {
     factory: SourceFactory,
     tx: Sender<Captured>,
     oldest: Receiver<Captured>,
-    recorder: Option<Sender<Arc<Frame>>>,
+    /// Sinks that take raw frames.
+    raw: Vec<SinkFeed>,
+    /// Recycled `Arc<Frame>`s.
+    ring: ArcRing<Frame>,
+    pool: FramePool,
     lossless: bool,
     publisher: Arc<Publisher>,
     counters: Arc<Mutex<Counters>>,
@@ -493,13 +761,42 @@ struct CaptureCtx {
     max_frames: Option<u64>,
 }
 
+fn empty_frame() -> Frame {
+    Frame {
+        sequence: 0,
+        timestamp_ns: 0,
+        arrival_unix_ns: 0,
+        format: FrameFormat::packed(FourCc::GREY, 0, 0),
+        data: PooledBuf::default(),
+    }
+}
+
 impl CaptureCtx {
     fn count(&self, f: impl FnOnce(&mut Counters)) {
-        f(&mut self.counters.lock().unwrap_or_else(PoisonError::into_inner));
+        f(&mut lock(&self.counters));
     }
 
-    fn run(mut self, mut src: Box<dyn FrameSource>, stream: StreamInfo) {
-        let pool = FramePool::new(self.tx.capacity().unwrap_or(2) + 6);
+    fn panicked(&self, thread: &str, payload: &(dyn std::any::Any + Send)) {
+        report_panic(&self.publisher, &self.counters, thread, payload);
+    }
+
+    /// The frame in a recycled `Arc` (its previous frame's buffer goes back to the pool).
+    fn share(&mut self, frame: Frame) -> Arc<Frame> {
+        let Ok(mut slot) = self
+            .ring
+            .take(|| Ok::<_, std::convert::Infallible>(empty_frame()));
+        let shared = match Arc::get_mut(&mut slot) {
+            Some(f) => {
+                *f = frame;
+                slot
+            }
+            None => Arc::new(frame),
+        };
+        self.ring.put(shared.clone());
+        shared
+    }
+
+    fn run(&mut self, mut src: Box<dyn FrameSource>, stream: StreamInfo) {
         // Subscribers that were there before the start learn the stream now; later ones get
         // it when they subscribe.
         self.publisher.status(&Status::Streaming(stream));
@@ -516,7 +813,7 @@ impl CaptureCtx {
                 self.publisher.status(&Status::EndOfStream);
                 break;
             }
-            match src.next_frame(&pool, self.timeout) {
+            match src.next_frame(&self.pool, self.timeout) {
                 Ok(frame) => {
                     frames += 1;
                     let s = src.stats();
@@ -525,10 +822,10 @@ impl CaptureCtx {
                         c.source_dropped = base_dropped + s.dropped;
                         c.source_corrupt = base_corrupt + s.corrupt;
                     });
-                    let frame = Arc::new(frame);
-                    if let Some(rec) = &self.recorder {
-                        // The recorder is bounded too; a full one loses the frame, counted there.
-                        let _ = rec.try_send(frame.clone());
+                    let frame = self.share(frame);
+                    for feed in &self.raw {
+                        // Bounded too; a full sink loses its oldest frame, counted there.
+                        feed.offer(SinkItem::Frame(frame.clone()));
                     }
                     self.hand_on(Captured {
                         frame,
@@ -565,7 +862,7 @@ impl CaptureCtx {
                 }
             }
         }
-        // Dropping the sender lets processing drain what is queued and finish.
+        // Dropping the sender (with `self`) lets processing drain what is queued and finish.
     }
 
     /// Newest wins: when processing is behind, drop the oldest waiting frame (or, lossless,
@@ -625,51 +922,6 @@ impl CaptureCtx {
     }
 }
 
-/// The remappers for one input format.
-struct ViewSet {
-    format: (u32, u32),
-    layout: InputLayout,
-    views: Vec<(Arc<ViewSpec>, String, Remapper, usize, usize)>,
-}
-
-impl ViewSet {
-    fn build(
-        calibration: &Calibration,
-        specs: &[Arc<ViewSpec>],
-        format: &FrameFormat,
-        interp: Interp,
-        output: OutputFormat,
-        fill: u8,
-    ) -> Result<ViewSet, PipelineError> {
-        let (w, h) = (format.width, format.height);
-        let calib = for_frame(calibration, w, h)?;
-        let camera = calib.camera();
-        let kind = match output {
-            OutputFormat::Gray8 => PixelKind::Gray8,
-            OutputFormat::Rgb8 => PixelKind::Rgb8,
-        };
-        let layout = InputLayout::packed(w as usize, h as usize, kind);
-        let mut views = Vec::with_capacity(specs.len());
-        for spec in specs {
-            let view = View::new(spec, &camera)?;
-            let lut = view.lut()?;
-            let plan = view.remapper(&lut, interp, layout, [fill; 3])?;
-            views.push((
-                spec.clone(),
-                view.name().to_string(),
-                plan,
-                view.width(),
-                view.height(),
-            ));
-        }
-        Ok(ViewSet {
-            format: (w, h),
-            layout,
-            views,
-        })
-    }
-}
-
 /// The calibration for frames of `w × h`: as is, or scaled when only the resolution
 /// differs (same aspect ratio).
 pub fn for_frame(calibration: &Calibration, w: u32, h: u32) -> Result<Calibration, CalibError> {
@@ -677,178 +929,4 @@ pub fn for_frame(calibration: &Calibration, w: u32, h: u32) -> Result<Calibratio
         return Ok(calibration.clone());
     }
     calibration.scaled_to(w, h)
-}
-
-struct ProcessCtx {
-    calibration: Calibration,
-    specs: Vec<Arc<ViewSpec>>,
-    interp: Interp,
-    output: OutputFormat,
-    fill: u8,
-    parallel: bool,
-    publisher: Arc<Publisher>,
-    counters: Arc<Mutex<Counters>>,
-}
-
-impl ProcessCtx {
-    fn count(&self, f: impl FnOnce(&mut Counters)) {
-        f(&mut self.counters.lock().unwrap_or_else(PoisonError::into_inner));
-    }
-
-    fn run(self, rx: Receiver<Captured>, first: ViewSet) {
-        let mut decoder = Decoder::new();
-        let mut decoded: Vec<u8> = Vec::new();
-        let mut viewset = Some(first);
-        let mut failed_format: Option<(u32, u32)> = None;
-        for Captured { frame, at } in rx.iter() {
-            let (w, h) = (frame.format.width, frame.format.height);
-            if viewset.as_ref().is_none_or(|v| v.format != (w, h)) {
-                if failed_format == Some((w, h)) {
-                    self.count(|c| c.dropped_remap += 1);
-                    continue;
-                }
-                match ViewSet::build(
-                    &self.calibration,
-                    &self.specs,
-                    &frame.format,
-                    self.interp,
-                    self.output,
-                    self.fill,
-                ) {
-                    Ok(v) => {
-                        viewset = Some(v);
-                        failed_format = None;
-                    }
-                    Err(e) => {
-                        failed_format = Some((w, h));
-                        viewset = None;
-                        self.publisher.status(&Status::ViewsFailed {
-                            reason: e.to_string(),
-                        });
-                        self.count(|c| c.dropped_remap += 1);
-                        continue;
-                    }
-                }
-            }
-            let Some(vs) = viewset.as_ref() else { continue };
-            let need = self.output.len(w, h);
-            if decoded.len() != need {
-                decoded.resize(need, 0);
-            }
-            if let Err(e) =
-                decoder.decode_into(&frame.format, frame.bytes(), self.output, &mut decoded)
-            {
-                tracing::debug!("frame {}: {e}", frame.sequence);
-                self.count(|c| c.dropped_decode += 1);
-                continue;
-            }
-            let Ok(src) =
-                ImageRef::packed(&decoded, vs.layout.width, vs.layout.height, vs.layout.kind)
-            else {
-                self.count(|c| c.dropped_decode += 1);
-                continue;
-            };
-            let images = self.remap_all(vs, &src);
-            let published = crate::frame::unix_now_ns();
-            let latency = at.elapsed().as_nanos() as u64;
-            let mut n = 0;
-            for ((spec, name, ..), image) in vs.views.iter().zip(images) {
-                let Some(image) = image else { continue };
-                n += 1;
-                self.publisher.publish(&Arc::new(ViewFrame {
-                    sequence: frame.sequence,
-                    timestamp_ns: frame.timestamp_ns,
-                    arrival_unix_ns: frame.arrival_unix_ns,
-                    latency_ns: latency,
-                    published_unix_ns: published,
-                    view: name.clone(),
-                    spec: spec.clone(),
-                    image,
-                }));
-            }
-            self.count(|c| {
-                if n == vs.views.len() {
-                    c.frames_out += 1;
-                } else {
-                    c.dropped_remap += 1;
-                }
-                c.views_out += n as u64;
-                c.latency(latency);
-            });
-        }
-        self.publisher.status(&Status::Stopped);
-    }
-
-    fn remap_all(&self, vs: &ViewSet, src: &ImageRef<'_>) -> Vec<Option<Image>> {
-        let one = |(_, _, plan, w, h): &(Arc<ViewSpec>, String, Remapper, usize, usize)| -> Option<Image> {
-            let mut out = Image::new(*w, *h, vs.layout.kind).ok()?;
-            plan.run(src, &mut out.as_mut()).ok()?;
-            Some(out)
-        };
-        if !self.parallel || vs.views.len() < 2 {
-            return vs.views.iter().map(one).collect();
-        }
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = vs
-                .views
-                .iter()
-                .map(|v| scope.spawn(move || one(v)))
-                .collect();
-            handles
-                .into_iter()
-                .map(|h| h.join().ok().flatten())
-                .collect()
-        })
-    }
-}
-
-/// Writes raw frames to MCAP off the capture thread.
-struct RecorderThread {
-    tx: Sender<Arc<Frame>>,
-    handle: JoinHandle<Result<(), RecordError>>,
-}
-
-impl RecorderThread {
-    fn start(
-        path: &std::path::Path,
-        stream: &StreamInfo,
-        publisher: &Arc<Publisher>,
-    ) -> Result<Self, PipelineError> {
-        let mut recorder = Recorder::create(path, RecorderOptions::default())?;
-        let id = recorder.add_stream(stream)?;
-        let (tx, rx) = bounded::<Arc<Frame>>(16);
-        let publisher = publisher.clone();
-        let handle = std::thread::Builder::new()
-            .name("fovea-record".into())
-            .spawn(move || {
-                for frame in rx.iter() {
-                    if let Err(e) = recorder.write_frame(id, &frame) {
-                        publisher.status(&Status::RecordingFailed {
-                            reason: e.to_string(),
-                        });
-                        // Finish what was written; drain the rest unrecorded.
-                        let _ = recorder.finish();
-                        for _ in rx.iter() {}
-                        return Err(e);
-                    }
-                }
-                recorder.finish().map(|_| ())
-            })
-            .map_err(|source| PipelineError::Thread {
-                what: "recorder",
-                source,
-            })?;
-        Ok(RecorderThread { tx, handle })
-    }
-
-    fn finish(self, publisher: &Arc<Publisher>) {
-        drop(self.tx);
-        match self.handle.join() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => tracing::warn!("recording: {e}"),
-            Err(_) => publisher.status(&Status::RecordingFailed {
-                reason: "the recorder thread panicked".into(),
-            }),
-        }
-    }
 }

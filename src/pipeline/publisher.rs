@@ -1,31 +1,138 @@
-//! Fan-out of view frames to subscribers, each on its own bounded channel.
+//! Fan-out of view frames and status events to subscribers and sinks, each on its own
+//! bounded channel.
 //!
-//! A subscriber that does not keep up loses its own oldest frames (counted); it never
-//! blocks the publisher, capture, or any other subscriber. Dropping a [`Subscription`]
-//! unsubscribes.
+//! A subscriber (or sink) that does not keep up loses its own oldest frames (counted); it
+//! never blocks the publisher, capture, or any other subscriber. Dropping a
+//! [`Subscription`] unsubscribes.
+//!
+//! Every lock here is taken with [`lock`], which recovers a poisoned mutex: the data it
+//! guards (lists of channels) stays consistent whatever panicked while holding it, and a
+//! publisher that skipped its work after a panic elsewhere would leave subscriptions that
+//! never receive anything.
 
-use super::{Event, ViewFrame};
+use super::sink::{SinkItem, ViewFilter};
+use super::{Event, Status, ViewFrame};
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, Weak};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError, Weak};
+
+/// Lock, recovering a poisoned mutex (see the module docs).
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// An event that may be dropped under overload (frames) or must not be (status).
+pub(crate) trait Droppable {
+    fn is_status(&self) -> bool;
+}
+
+impl Droppable for Event {
+    fn is_status(&self) -> bool {
+        matches!(self, Event::Status(_))
+    }
+}
+
+impl Droppable for SinkItem {
+    fn is_status(&self) -> bool {
+        matches!(self, SinkItem::Status(_))
+    }
+}
+
+/// The sending side of one bounded channel, with the handle to pop its oldest item.
+pub(crate) struct Feed<T> {
+    tx: Sender<T>,
+    oldest: Receiver<T>,
+    pub(crate) dropped: Arc<AtomicU64>,
+}
+
+impl<T> Clone for Feed<T> {
+    fn clone(&self) -> Self {
+        Feed {
+            tx: self.tx.clone(),
+            oldest: self.oldest.clone(),
+            dropped: self.dropped.clone(),
+        }
+    }
+}
+
+impl<T: Droppable> Feed<T> {
+    /// A channel of `depth` items; the receiving end for the consumer.
+    pub(crate) fn new(depth: usize, dropped: Arc<AtomicU64>) -> (Feed<T>, Receiver<T>) {
+        let (tx, rx) = bounded(depth.max(1));
+        (
+            Feed {
+                tx,
+                oldest: rx.clone(),
+                dropped,
+            },
+            rx,
+        )
+    }
+
+    /// Newest wins: when the channel is full, drop its oldest *frame* and count it. Status
+    /// events are never dropped: one found at the front is put back at the end, so under
+    /// overload a status can be delivered after frames published just after it (never
+    /// after `Stopped`, which is last).
+    pub(crate) fn offer(&self, mut item: T) {
+        for _ in 0..8 {
+            match self.tx.try_send(item) {
+                Ok(()) => return,
+                Err(TrySendError::Full(back)) => {
+                    item = back;
+                    match self.oldest.try_recv() {
+                        Ok(old) if !old.is_status() => {
+                            self.dropped.fetch_add(1, Ordering::Relaxed);
+                        }
+                        Ok(status) => {
+                            // Room was just made by taking it; give it back its place.
+                            if let Err(TrySendError::Full(status)) = self.tx.try_send(status) {
+                                // The reader cannot have filled the slot; if it somehow
+                                // did, keep the status and lose the frame instead.
+                                if !item.is_status() {
+                                    self.dropped.fetch_add(1, Ordering::Relaxed);
+                                }
+                                item = status;
+                            }
+                        }
+                        Err(_) => {}
+                    }
+                }
+                Err(TrySendError::Disconnected(_)) => return,
+            }
+        }
+        if !item.is_status() {
+            // The reader raced us every time; count the new frame as lost.
+            self.dropped.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+
+    pub(crate) fn queued(&self) -> usize {
+        self.tx.len()
+    }
+}
 
 struct Subscriber {
     id: u64,
     /// `None`: every view.
     views: Option<Vec<String>>,
-    tx: Sender<Event>,
-    /// The publisher's handle on the same channel, to pop the oldest event when full.
-    oldest: Receiver<Event>,
-    dropped: Arc<AtomicU64>,
+    feed: Feed<Event>,
 }
 
-/// The set of subscribers.
+struct SinkSub {
+    views: ViewFilter,
+    feed: Feed<SinkItem>,
+}
+
+/// The set of subscribers and sinks.
 #[derive(Default)]
 pub(crate) struct Publisher {
     subs: Mutex<Vec<Subscriber>>,
+    sinks: Mutex<Vec<SinkSub>>,
     next_id: AtomicU64,
     /// The stream being delivered, for subscribers that join late.
     stream: Mutex<Option<crate::source::StreamInfo>>,
+    /// The names of the views being published (once known).
+    views: Mutex<Option<Vec<String>>>,
 }
 
 /// Per-subscriber drop counts, as the statistics report them.
@@ -41,24 +148,24 @@ pub struct SubscriberStats {
     pub queued: usize,
 }
 
+/// The names of `wanted` not in `have`.
+fn missing(wanted: &Option<Vec<String>>, have: &[String]) -> Vec<String> {
+    match wanted {
+        None => Vec::new(),
+        Some(w) => w.iter().filter(|n| !have.contains(n)).cloned().collect(),
+    }
+}
+
 impl Publisher {
     pub(crate) fn subscribe(
         self: &Arc<Self>,
         views: Option<Vec<String>>,
         depth: usize,
     ) -> Subscription {
-        let (tx, rx) = bounded(depth.max(1));
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let dropped = Arc::new(AtomicU64::new(0));
-        if let Ok(mut subs) = self.subs.lock() {
-            subs.push(Subscriber {
-                id,
-                views,
-                tx,
-                oldest: rx.clone(),
-                dropped: dropped.clone(),
-            });
-        }
+        let (feed, rx) = Feed::new(depth, dropped.clone());
+        lock(&self.subs).push(Subscriber { id, views, feed });
         Subscription {
             id,
             rx,
@@ -67,99 +174,98 @@ impl Publisher {
         }
     }
 
-    pub(crate) fn set_stream(&self, stream: crate::source::StreamInfo) {
-        if let Ok(mut s) = self.stream.lock() {
-            *s = Some(stream);
-        }
+    /// Feed a sink from now on.
+    pub(crate) fn add_sink(&self, views: ViewFilter, feed: Feed<SinkItem>) {
+        lock(&self.sinks).push(SinkSub { views, feed });
     }
 
-    /// Send the current stream to subscriber `id` (a late joiner).
+    /// Stop feeding every sink (their threads see the channel close once the capture
+    /// thread has let go too).
+    pub(crate) fn remove_sinks(&self) {
+        lock(&self.sinks).clear();
+    }
+
+    pub(crate) fn set_stream(&self, stream: crate::source::StreamInfo) {
+        *lock(&self.stream) = Some(stream);
+    }
+
+    /// The names of the views published from now on. Every subscriber that asked for a view
+    /// not among them is told so (`ViewsMissing`) rather than left waiting.
+    pub(crate) fn set_views(&self, names: Vec<String>) {
+        let subs = lock(&self.subs);
+        for s in subs.iter() {
+            let gone = missing(&s.views, &names);
+            if !gone.is_empty() {
+                s.feed
+                    .offer(Event::Status(Status::ViewsMissing { views: gone }));
+            }
+        }
+        *lock(&self.views) = Some(names);
+    }
+
+    /// Send the current stream to subscriber `id` (a late joiner), and the names it asked
+    /// for that are not published.
     pub(crate) fn greet(&self, id: u64) {
-        let stream = self.stream.lock().ok().and_then(|s| s.clone());
-        let Some(stream) = stream else { return };
-        let Ok(subs) = self.subs.lock() else { return };
-        if let Some(s) = subs.iter().find(|s| s.id == id) {
-            offer(s, Event::Status(super::Status::Streaming(stream)));
+        let stream = lock(&self.stream).clone();
+        let views = lock(&self.views).clone();
+        let subs = lock(&self.subs);
+        let Some(s) = subs.iter().find(|s| s.id == id) else {
+            return;
+        };
+        if let Some(stream) = stream {
+            s.feed.offer(Event::Status(Status::Streaming(stream)));
+        }
+        if let Some(names) = views {
+            let gone = missing(&s.views, &names);
+            if !gone.is_empty() {
+                s.feed
+                    .offer(Event::Status(Status::ViewsMissing { views: gone }));
+            }
         }
     }
 
     fn unsubscribe(&self, id: u64) {
-        if let Ok(mut subs) = self.subs.lock() {
-            subs.retain(|s| s.id != id);
-        }
+        lock(&self.subs).retain(|s| s.id != id);
     }
 
-    /// Send to every subscriber of `frame.view`, never blocking.
+    /// Send to every subscriber and sink of `frame.view`, never blocking.
     pub(crate) fn publish(&self, frame: &Arc<ViewFrame>) {
-        let Ok(subs) = self.subs.lock() else { return };
-        for s in subs.iter() {
+        for s in lock(&self.subs).iter() {
             if s.views
                 .as_ref()
-                .is_some_and(|v| !v.iter().any(|n| *n == frame.view))
+                .is_some_and(|v| !v.iter().any(|n| **n == *frame.view))
             {
                 continue;
             }
-            offer(s, Event::Frame(frame.clone()));
+            s.feed.offer(Event::Frame(frame.clone()));
+        }
+        for s in lock(&self.sinks).iter() {
+            if s.views.accepts(&frame.view) {
+                s.feed.offer(SinkItem::View(frame.clone()));
+            }
         }
     }
 
-    /// Send a status event to every subscriber.
-    pub(crate) fn status(&self, status: &super::Status) {
-        let Ok(subs) = self.subs.lock() else { return };
-        for s in subs.iter() {
-            offer(s, Event::Status(status.clone()));
+    /// Send a status event to every subscriber and sink.
+    pub(crate) fn status(&self, status: &Status) {
+        for s in lock(&self.subs).iter() {
+            s.feed.offer(Event::Status(status.clone()));
+        }
+        for s in lock(&self.sinks).iter() {
+            s.feed.offer(SinkItem::Status(status.clone()));
         }
     }
 
     pub(crate) fn stats(&self) -> Vec<SubscriberStats> {
-        let Ok(subs) = self.subs.lock() else {
-            return Vec::new();
-        };
-        subs.iter()
+        lock(&self.subs)
+            .iter()
             .map(|s| SubscriberStats {
                 id: s.id,
                 views: s.views.clone(),
-                dropped: s.dropped.load(Ordering::Relaxed),
-                queued: s.tx.len(),
+                dropped: s.feed.dropped.load(Ordering::Relaxed),
+                queued: s.feed.queued(),
             })
             .collect()
-    }
-}
-
-/// Newest wins: when the channel is full, drop its oldest *frame* and count it. Status
-/// events are never dropped: one found at the front is put back at the end, so under
-/// overload a status can be delivered after frames published just after it (never after
-/// `Stopped`, which is last).
-fn offer(s: &Subscriber, mut event: Event) {
-    for _ in 0..8 {
-        match s.tx.try_send(event) {
-            Ok(()) => return,
-            Err(TrySendError::Full(back)) => {
-                event = back;
-                match s.oldest.try_recv() {
-                    Ok(Event::Frame(_)) => {
-                        s.dropped.fetch_add(1, Ordering::Relaxed);
-                    }
-                    Ok(status @ Event::Status(_)) => {
-                        // Room was just made by taking it; give it back its place at the end.
-                        if let Err(TrySendError::Full(status)) = s.tx.try_send(status) {
-                            // The reader cannot have filled the slot; if it somehow did, keep
-                            // the status and lose the frame instead.
-                            if let Event::Frame(_) = event {
-                                s.dropped.fetch_add(1, Ordering::Relaxed);
-                            }
-                            event = status;
-                        }
-                    }
-                    Err(_) => {}
-                }
-            }
-            Err(TrySendError::Disconnected(_)) => return,
-        }
-    }
-    if let Event::Frame(_) = event {
-        // The subscriber's reader raced us every time; count the new frame as lost.
-        s.dropped.fetch_add(1, Ordering::Relaxed);
     }
 }
 
@@ -198,6 +304,38 @@ impl Drop for Subscription {
     fn drop(&mut self) {
         if let Some(p) = self.publisher.upgrade() {
             p.unsubscribe(self.id);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::Status;
+    use std::time::Duration;
+
+    #[test]
+    fn a_poisoned_lock_does_not_leave_a_dead_subscription() {
+        let p = Arc::new(Publisher::default());
+        let early = p.subscribe(None, 4);
+        let p2 = p.clone();
+        // A thread that panics while holding the subscriber list poisons its mutex.
+        let _ = std::thread::spawn(move || {
+            let _held = p2.subs.lock();
+            panic!("poisoning the subscriber list on purpose");
+        })
+        .join();
+        let late = p.subscribe(None, 4);
+        p.status(&Status::EndOfStream);
+        for sub in [&early, &late] {
+            assert!(
+                matches!(
+                    sub.recv_timeout(Duration::from_secs(1)),
+                    Some(Event::Status(Status::EndOfStream))
+                ),
+                "subscription {} received nothing",
+                sub.id()
+            );
         }
     }
 }

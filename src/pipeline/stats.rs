@@ -1,6 +1,7 @@
 //! Pipeline statistics: counters, rates and capture-to-publish latency percentiles.
 
 use super::publisher::SubscriberStats;
+use super::sink::SinkStats;
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -18,6 +19,10 @@ pub(crate) struct Counters {
     pub dropped_queue: u64,
     pub dropped_decode: u64,
     pub dropped_remap: u64,
+    pub views_failed: u64,
+    pub reconfigurations: u64,
+    /// Threads that panicked, one line each.
+    pub failures: Vec<String>,
     pub timeouts: u64,
     pub disconnects: u64,
     pub reconnects: u64,
@@ -40,6 +45,9 @@ impl Counters {
             dropped_queue: 0,
             dropped_decode: 0,
             dropped_remap: 0,
+            views_failed: 0,
+            reconfigurations: 0,
+            failures: Vec::new(),
             timeouts: 0,
             disconnects: 0,
             reconnects: 0,
@@ -58,7 +66,11 @@ impl Counters {
         self.latencies_ns.push_back(ns);
     }
 
-    pub(crate) fn snapshot(&mut self, subscribers: Vec<SubscriberStats>) -> Stats {
+    pub(crate) fn snapshot(
+        &mut self,
+        subscribers: Vec<SubscriberStats>,
+        sinks: Vec<SinkStats>,
+    ) -> Stats {
         let now = Instant::now();
         let dt = now.duration_since(self.last.0).as_secs_f64();
         // Rates over the last half second or more; steadier than per call.
@@ -99,12 +111,16 @@ impl Counters {
             dropped_queue: self.dropped_queue,
             dropped_decode: self.dropped_decode,
             dropped_remap: self.dropped_remap,
+            views_failed: self.views_failed,
+            reconfigurations: self.reconfigurations,
             source_dropped: self.source_dropped,
             source_corrupt: self.source_corrupt,
             timeouts: self.timeouts,
             disconnects: self.disconnects,
             reconnects: self.reconnects,
             subscribers,
+            sinks,
+            failures: self.failures.clone(),
         }
     }
 }
@@ -134,8 +150,13 @@ pub struct Stats {
     pub dropped_queue: u64,
     /// Frames that could not be decoded (corrupt, short), skipped.
     pub dropped_decode: u64,
-    /// Frames whose views could not be built (format the views cannot take), skipped.
+    /// Frames not published in full: their views could not be built (a frame size the
+    /// views cannot take) or some view could not be rendered.
     pub dropped_remap: u64,
+    /// View renders that failed (each also in a `ViewsFailed` status, once per cause).
+    pub views_failed: u64,
+    /// New view sets swapped in by `reconfigure`.
+    pub reconfigurations: u64,
     /// Frames the driver dropped before fovea saw them (sequence gaps).
     pub source_dropped: u64,
     /// Buffers the driver flagged as corrupt.
@@ -148,16 +169,59 @@ pub struct Stats {
     pub reconnects: u64,
     /// Per-subscriber drops.
     pub subscribers: Vec<SubscriberStats>,
+    /// Per-sink figures: consumed, dropped, failure, final report.
+    pub sinks: Vec<SinkStats>,
+    /// Pipeline threads that panicked.
+    pub failures: Vec<String>,
+}
+
+/// A run that did not go as asked: a sink failed or a pipeline thread panicked.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("the pipeline run failed: {}", .problems.join("; "))]
+pub struct RunFailed {
+    /// What went wrong, one line each (every cause once).
+    pub problems: Vec<String>,
 }
 
 impl Stats {
+    /// `Err` if a sink failed or a pipeline thread panicked: the run must not count as a
+    /// success. Each problem is said once, with what its sink kept.
+    pub fn result(&self) -> Result<(), RunFailed> {
+        let mut problems = self.failures.clone();
+        for s in &self.sinks {
+            if let Some(e) = &s.error {
+                let kept = s
+                    .report
+                    .as_ref()
+                    .map_or(String::new(), |r| format!(" ({})", r.summary));
+                problems.push(format!("sink '{}' failed: {e}{kept}", s.name));
+            }
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            Err(RunFailed { problems })
+        }
+    }
+
     /// One line for a log or a terminal.
     pub fn line(&self) -> String {
         let ms = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.2}"));
         let slow: u64 = self.subscribers.iter().map(|s| s.dropped).sum();
+        let mut sinks = String::new();
+        for s in &self.sinks {
+            let state = if s.error.is_some() { " FAILED" } else { "" };
+            sinks.push_str(&format!(
+                " | sink {}: {} in, {} dropped{state}",
+                s.name, s.consumed, s.dropped
+            ));
+        }
+        if !self.failures.is_empty() {
+            sinks.push_str(&format!(" | {} thread(s) panicked", self.failures.len()));
+        }
         format!(
             "{:.1}s in {} ({:.1} fps) out {} ({:.1} fps) latency p50 {} ms p99 {} ms | drops: queue {} decode {} \
-             remap {} subscribers {} driver {} | timeouts {} disconnects {} reconnects {}",
+             remap {} subscribers {} driver {} | timeouts {} disconnects {} reconnects {}{sinks}",
             self.uptime_s,
             self.frames_in,
             self.fps_in,

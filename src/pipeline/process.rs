@@ -1,0 +1,486 @@
+//! The processing thread and its persistent view workers: decode each frame once, render
+//! every view of the current [`ViewSet`] into a recycled [`ViewFrame`], publish.
+//!
+//! Per frame nothing is spawned and, once warm, nothing is allocated: the workers live as
+//! long as the pipeline (scoped to the processing thread), jobs and results travel over
+//! bounded channels as `Arc`s, the decoded frame is one buffer reused in place, and every
+//! view's output comes from its [`ArcRing`] (a slot is reused once every subscriber has
+//! dropped it). The processing thread works on the jobs too, so with `n` cores `n` views
+//! are rendered at once; jobs go out costliest first.
+//!
+//! Between two frames the thread takes a reconfiguration ([`Reload`]) if one is waiting:
+//! the new view set was built by the caller, so the swap costs no frame.
+
+use super::publisher::{lock, Publisher};
+use super::ring::ArcRing;
+use super::sink::chain;
+use super::stats::Counters;
+use super::viewset::{ViewSet, ViewsChange};
+use super::{Captured, Status, ViewFrame};
+use crate::frame::decode::{Decoder, OutputFormat};
+use crate::frame::{Frame, FrameFormat};
+use crate::remap::{Image, ImageRef, PixelKind, RemapError};
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Output slots kept per view: enough for subscribers that keep up and a few that lag; a
+/// subscriber holding more makes the ring allocate (and free) the extra ones.
+const RING_SLOTS: usize = 32;
+
+/// A new view set for the processing thread, and where to say it is in place.
+pub(crate) struct Reload {
+    pub(crate) set: ViewSet,
+    pub(crate) done: Sender<ViewsChange>,
+}
+
+/// The input size the processing thread is rendering for, shared with reconfiguration
+/// (which builds the new set for it).
+pub(crate) type CurrentFormat = Arc<Mutex<FrameFormat>>;
+
+pub(crate) fn output_format(kind: PixelKind) -> OutputFormat {
+    match kind {
+        PixelKind::Gray8 => OutputFormat::Gray8,
+        PixelKind::Rgb8 => OutputFormat::Rgb8,
+    }
+}
+
+struct Job {
+    set: Arc<ViewSet>,
+    index: usize,
+    src: Arc<Vec<u8>>,
+    slot: Arc<ViewFrame>,
+}
+
+enum JobError {
+    Remap(RemapError),
+    Panicked(String),
+    /// The slot was shared (cannot happen: the ring hands out unshared slots).
+    Shared,
+}
+
+struct Done {
+    index: usize,
+    slot: Arc<ViewFrame>,
+    result: Result<(), JobError>,
+}
+
+pub(crate) fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = payload.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = payload.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "(no message)".to_string()
+    }
+}
+
+fn run_job(job: Job) -> Done {
+    let Job {
+        set,
+        index,
+        src,
+        mut slot,
+    } = job;
+    let result = match Arc::get_mut(&mut slot) {
+        None => Err(JobError::Shared),
+        Some(out) => {
+            let layout = set.layout();
+            match ImageRef::packed(&src, layout.width, layout.height, layout.kind) {
+                Err(e) => Err(JobError::Remap(e)),
+                Ok(img) => match set.views().get(index) {
+                    None => Err(JobError::Shared),
+                    Some(view) => {
+                        let plan = view.plan();
+                        match catch_unwind(AssertUnwindSafe(|| {
+                            plan.run(&img, &mut out.image.as_mut())
+                        })) {
+                            Ok(r) => r.map_err(JobError::Remap),
+                            Err(p) => Err(JobError::Panicked(panic_message(&*p))),
+                        }
+                    }
+                },
+            }
+        }
+    };
+    // Let go of the input before reporting, so the processing thread may reuse it.
+    drop(src);
+    drop(set);
+    Done {
+        index,
+        slot,
+        result,
+    }
+}
+
+pub(crate) struct ProcessCtx {
+    pub(crate) set: Arc<ViewSet>,
+    pub(crate) workers: usize,
+    pub(crate) publisher: Arc<Publisher>,
+    pub(crate) counters: Arc<Mutex<Counters>>,
+    pub(crate) control: Receiver<Reload>,
+    pub(crate) format: CurrentFormat,
+}
+
+struct State {
+    set: Arc<ViewSet>,
+    rings: Vec<ArcRing<ViewFrame>>,
+    /// An input size no view set could be built for (its frames are skipped).
+    failed_size: Option<(u32, u32)>,
+    decoder: Decoder,
+    decoded: Arc<Vec<u8>>,
+    /// The last view failure reported (the next different one is reported too).
+    last_failure: Option<String>,
+}
+
+fn rings_for(set: &ViewSet) -> Vec<ArcRing<ViewFrame>> {
+    set.views()
+        .iter()
+        .map(|_| ArcRing::new(RING_SLOTS))
+        .collect()
+}
+
+impl ProcessCtx {
+    fn count(&self, f: impl FnOnce(&mut Counters)) {
+        f(&mut lock(&self.counters));
+    }
+
+    pub(crate) fn run(self, rx: Receiver<Captured>) {
+        let mut state = State {
+            rings: rings_for(&self.set),
+            set: self.set.clone(),
+            failed_size: None,
+            decoder: Decoder::new(),
+            decoded: Arc::new(Vec::new()),
+            last_failure: None,
+        };
+        let cap = super::viewset::MAX_VIEWS;
+        let (jobs_tx, jobs_rx) = bounded::<Job>(cap);
+        let (done_tx, done_rx) = bounded::<Done>(cap);
+        std::thread::scope(|scope| {
+            for i in 0..self.workers {
+                let jobs = jobs_rx.clone();
+                let done = done_tx.clone();
+                let spawned = std::thread::Builder::new()
+                    .name(format!("fovea-view-{i}"))
+                    .spawn_scoped(scope, move || {
+                        for job in jobs.iter() {
+                            if done.send(run_job(job)).is_err() {
+                                break;
+                            }
+                        }
+                    });
+                if let Err(e) = spawned {
+                    // Fewer workers: the processing thread renders what they would have.
+                    tracing::warn!("pipeline: cannot start a view worker: {e}");
+                }
+            }
+            drop(done_tx);
+            loop {
+                if let Ok(reload) = self.control.try_recv() {
+                    self.install(&mut state, reload);
+                }
+                match rx.recv_timeout(Duration::from_millis(10)) {
+                    Ok(captured) => self.frame(&mut state, captured, &jobs_tx, &jobs_rx, &done_rx),
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => break,
+                }
+            }
+            // Workers end when the job channel closes; the scope joins them.
+            drop(jobs_tx);
+        });
+        self.publisher.status(&Status::Stopped);
+    }
+
+    /// Swap in a new view set between two frames.
+    fn install(&self, state: &mut State, reload: Reload) {
+        let Reload { set, done } = reload;
+        let change = ViewsChange::between(&state.set, &set);
+        state.rings = rings_for(&set);
+        state.set = Arc::new(set);
+        state.failed_size = None;
+        state.last_failure = None;
+        self.count(|c| c.reconfigurations += 1);
+        self.publisher.status(&Status::ViewsChanged(change.clone()));
+        self.publisher
+            .set_views(state.set.names().map(String::from).collect());
+        let _ = done.send(change);
+    }
+
+    /// Make sure the view set is for `format`'s size; false if frames of it are skipped.
+    fn fit(&self, state: &mut State, format: &FrameFormat) -> bool {
+        let size = (format.width, format.height);
+        if state.set.input_size() == size {
+            return true;
+        }
+        if state.failed_size == Some(size) {
+            return false;
+        }
+        match state.set.for_size(size.0, size.1) {
+            Ok(set) => {
+                state.rings = rings_for(&set);
+                state.set = Arc::new(set);
+                state.failed_size = None;
+                *lock(&self.format) = *format;
+                true
+            }
+            Err(e) => {
+                state.failed_size = Some(size);
+                self.publisher
+                    .status(&Status::ViewsFailed { reason: chain(&e) });
+                false
+            }
+        }
+    }
+
+    fn frame(
+        &self,
+        state: &mut State,
+        captured: Captured,
+        jobs_tx: &Sender<Job>,
+        jobs_rx: &Receiver<Job>,
+        done_rx: &Receiver<Done>,
+    ) {
+        let Captured { frame, at } = captured;
+        if !self.fit(state, &frame.format) {
+            self.count(|c| c.dropped_remap += 1);
+            return;
+        }
+        let layout = state.set.layout();
+        let output = output_format(layout.kind);
+        let need = output.len(frame.format.width, frame.format.height);
+        if Arc::get_mut(&mut state.decoded).is_none() {
+            // A job still holds it (only if a worker died mid-job): start a new buffer.
+            state.decoded = Arc::new(Vec::new());
+        }
+        let Some(decoded) = Arc::get_mut(&mut state.decoded) else {
+            return;
+        };
+        if decoded.len() != need {
+            decoded.resize(need, 0);
+        }
+        if let Err(e) = state
+            .decoder
+            .decode_into(&frame.format, frame.bytes(), output, decoded)
+        {
+            tracing::debug!("frame {}: {e}", frame.sequence);
+            self.count(|c| c.dropped_decode += 1);
+            return;
+        }
+        // Hand out every view, costliest first.
+        let mut pending = 0usize;
+        let mut ok = 0usize;
+        let set = state.set.clone();
+        for &i in set.order() {
+            let view = &set.views()[i];
+            let slot = state.rings[i].take(|| {
+                let (w, h) = view.size();
+                Image::new(w, h, layout.kind).map(|image| ViewFrame {
+                    sequence: 0,
+                    timestamp_ns: 0,
+                    arrival_unix_ns: 0,
+                    latency_ns: 0,
+                    published_unix_ns: 0,
+                    view: view.name_arc().clone(),
+                    spec: view.spec().clone(),
+                    image,
+                })
+            });
+            let mut slot = match slot {
+                Ok(s) => s,
+                Err(e) => {
+                    self.view_failed(state, view.name(), &e.to_string());
+                    continue;
+                }
+            };
+            if let Some(vf) = Arc::get_mut(&mut slot) {
+                stamp(vf, &frame);
+            }
+            let job = Job {
+                set: set.clone(),
+                index: i,
+                src: state.decoded.clone(),
+                slot,
+            };
+            match jobs_tx.try_send(job) {
+                Ok(()) => pending += 1,
+                // Cannot happen (the channel holds MAX_VIEWS jobs and is empty between
+                // frames); render it here rather than lose it.
+                Err(e) => {
+                    let done = run_job(e.into_inner());
+                    if self.finish_view(state, done, at) {
+                        ok += 1;
+                    }
+                }
+            }
+        }
+        // Render what the workers have not taken yet, then collect theirs.
+        while pending > 0 {
+            let done = match jobs_rx.try_recv() {
+                Ok(job) => run_job(job),
+                Err(_) => match done_rx.recv() {
+                    Ok(done) => done,
+                    Err(_) => break,
+                },
+            };
+            pending -= 1;
+            if self.finish_view(state, done, at) {
+                ok += 1;
+            }
+        }
+        let latency = at.elapsed().as_nanos() as u64;
+        let total = state.set.views().len();
+        self.count(|c| {
+            if ok == total {
+                c.frames_out += 1;
+            } else {
+                c.dropped_remap += 1;
+            }
+            c.views_out += ok as u64;
+            c.views_failed += (total - ok) as u64;
+            c.latency(latency);
+        });
+    }
+
+    /// Publish one rendered view (or report why it failed); the slot goes back to its ring.
+    fn finish_view(&self, state: &mut State, done: Done, at: std::time::Instant) -> bool {
+        let Done {
+            index,
+            mut slot,
+            result,
+        } = done;
+        let ok = match result {
+            Ok(()) => {
+                if let Some(vf) = Arc::get_mut(&mut slot) {
+                    vf.latency_ns = at.elapsed().as_nanos() as u64;
+                    vf.published_unix_ns = crate::frame::unix_now_ns();
+                }
+                self.publisher.publish(&slot);
+                true
+            }
+            Err(e) => {
+                let name = slot.view.clone();
+                let reason = match e {
+                    JobError::Remap(e) => e.to_string(),
+                    JobError::Panicked(m) => format!("the kernel panicked: {m}"),
+                    JobError::Shared => "internal: output slot shared".to_string(),
+                };
+                self.view_failed(state, &name, &reason);
+                false
+            }
+        };
+        if let Some(ring) = state.rings.get_mut(index) {
+            ring.put(slot);
+        }
+        ok
+    }
+
+    /// A view could not be rendered: counted by the caller; the cause goes to subscribers
+    /// as `ViewsFailed` when it differs from the last one reported (not once per frame).
+    fn view_failed(&self, state: &mut State, view: &str, reason: &str) {
+        let text = format!("view '{view}': {reason}");
+        if state.last_failure.as_deref() != Some(text.as_str()) {
+            tracing::debug!("{text}");
+            self.publisher.status(&Status::ViewsFailed {
+                reason: text.clone(),
+            });
+            state.last_failure = Some(text);
+        }
+    }
+}
+
+fn stamp(vf: &mut ViewFrame, frame: &Frame) {
+    vf.sequence = frame.sequence;
+    vf.timestamp_ns = frame.timestamp_ns;
+    vf.arrival_unix_ns = frame.arrival_unix_ns;
+    vf.latency_ns = 0;
+    vf.published_unix_ns = 0;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::calib::Calibration;
+    use crate::pipeline::viewset::ViewSetOptions;
+    use crate::pipeline::Event;
+    use crate::view::ViewConfig;
+
+    #[test]
+    fn a_view_that_fails_to_render_is_counted_and_reported_with_its_cause() {
+        let calib = Calibration::from_ron(
+            include_str!("../../calib/example-waf.ron"),
+            std::path::Path::new("example-waf.ron"),
+        )
+        .unwrap();
+        let mut cfg = ViewConfig::default();
+        for v in &mut cfg.views {
+            v.adwaf.rmax_px = 40.0;
+        }
+        let set =
+            Arc::new(ViewSet::build(&calib, &cfg, 160, 120, ViewSetOptions::default()).unwrap());
+        let publisher = Arc::new(Publisher::default());
+        let sub = publisher.subscribe(None, 16);
+        let (_control_tx, control) = bounded(1);
+        let ctx = ProcessCtx {
+            set: set.clone(),
+            workers: 0,
+            publisher: publisher.clone(),
+            counters: Arc::new(Mutex::new(Counters::new())),
+            control,
+            format: Arc::new(Mutex::new(FrameFormat::packed(
+                crate::frame::FourCc::GREY,
+                160,
+                120,
+            ))),
+        };
+        let mut state = State {
+            rings: rings_for(&set),
+            set: set.clone(),
+            failed_size: None,
+            decoder: Decoder::new(),
+            decoded: Arc::new(Vec::new()),
+            last_failure: None,
+        };
+        // An input the plan was not built for: the kernel refuses it.
+        let short = Arc::new(vec![0u8; 100]);
+        let (w, h) = set.views()[0].size();
+        let slot = Arc::new(ViewFrame {
+            sequence: 7,
+            timestamp_ns: 0,
+            arrival_unix_ns: 0,
+            latency_ns: 0,
+            published_unix_ns: 0,
+            view: set.views()[0].name_arc().clone(),
+            spec: set.views()[0].spec().clone(),
+            image: Image::new(w, h, PixelKind::Gray8).unwrap(),
+        });
+        let job = |slot| Job {
+            set: set.clone(),
+            index: 0,
+            src: short.clone(),
+            slot,
+        };
+        let done = run_job(job(slot));
+        assert!(matches!(done.result, Err(JobError::Remap(_))));
+        let at = std::time::Instant::now();
+        assert!(!ctx.finish_view(&mut state, done, at), "not published");
+        // The same failure again is not reported again.
+        let slot = state.rings[0].take(|| Err::<ViewFrame, ()>(())).unwrap();
+        let done = run_job(job(slot));
+        assert!(!ctx.finish_view(&mut state, done, at));
+        let mut reasons = Vec::new();
+        while let Ok(e) = sub.receiver().try_recv() {
+            match e {
+                Event::Status(Status::ViewsFailed { reason }) => reasons.push(reason),
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+        assert_eq!(reasons.len(), 1, "{reasons:?}");
+        assert!(
+            reasons[0].starts_with("view 'whole': input buffer holds 100 bytes"),
+            "{}",
+            reasons[0]
+        );
+    }
+}
