@@ -34,6 +34,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             Event::Status(status) => println!("status: {status:?}"),
         }
     }
-    println!("{}", pipeline.stop().line());
+    let stats = pipeline.stop();
+    println!("{}", stats.line());
+    // A failed sink or a panicked pipeline thread makes the run an error.
+    stats.result()?;
     Ok(())
 }

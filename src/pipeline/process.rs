@@ -190,6 +190,10 @@ impl ProcessCtx {
             // Workers end when the job channel closes; the scope joins them.
             drop(jobs_tx);
         });
+        // A reload that came too late: its caller hears `Stopped`, not a timeout.
+        while let Ok(late) = self.control.try_recv() {
+            drop(late);
+        }
         self.publisher.status(&Status::Stopped);
     }
 
