@@ -353,6 +353,13 @@ fn replay_end_to_end_gives_exactly_what_fovea_views_gives() {
         .arg(dir.join("run"))
         .assert()
         .success();
+    // Written under a temporary name and renamed: none is left behind.
+    let names: Vec<String> = std::fs::read_dir(dir.join("run"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 15, "{names:?}");
+    assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
     fovea()
         .args(["recording", "export"])
         .arg(&rec)

@@ -201,7 +201,9 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
 
     // The reload run: reconfigure once a second with the same calibration and views (a
     // reconfiguration rebuilds every LUT whatever changed, so this is the full cost).
-    let reload_frames = (u64::from(reloads) + 1) * fps as u64;
+    // Long enough for every reload (a second apart, each taking up to about a second to
+    // build on a loaded machine); the run ends early once they are done.
+    let reload_frames = (2 * u64::from(reloads) + 2) * fps as u64;
     let pipeline = Pipeline::builder()
         .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
         .calibration(calib.clone())
@@ -230,15 +232,23 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
     });
     // Per frame: its latest view's latency and publication time.
     let mut per_frame: BTreeMap<u64, (u64, u64)> = BTreeMap::new();
-    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
-        match e {
-            Event::Frame(v) => {
+    let mut reloads_done: Option<Instant> = None;
+    loop {
+        if reloads_done.is_none() && reloader.is_finished() {
+            reloads_done = Some(Instant::now());
+        }
+        // A second of frames after the last reload, then stop.
+        if reloads_done.is_some_and(|t| t.elapsed() > Duration::from_secs(1)) {
+            break;
+        }
+        match sub.recv_timeout(Duration::from_millis(100)) {
+            Some(Event::Frame(v)) => {
                 let e = per_frame.entry(v.sequence).or_insert((0, 0));
                 e.0 = e.0.max(v.latency_ns);
                 e.1 = e.1.max(v.published_unix_ns);
             }
-            Event::Status(Status::Stopped) => break,
-            Event::Status(_) => {}
+            Some(Event::Status(Status::Stopped)) => break,
+            Some(Event::Status(_)) | None => {}
         }
     }
     let windows = reloader.join().unwrap_or_default();
