@@ -403,7 +403,7 @@ impl FixedPlan {
             #[cfg(target_arch = "x86_64")]
             if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: as in run_gray.
-                unsafe { rgb_fast_avx2(s, stride, self.blocks(), d, bits) };
+                unsafe { rgb_shuffle_avx2(s, stride, self.blocks(), d, bits) };
                 return;
             }
             // SAFETY: as in run_gray.
@@ -726,7 +726,9 @@ unsafe fn gray_fast(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], b
     )
 }
 
-/// Rgb8 with unchecked 8-byte gathers (two pixels of a row and two bytes beyond).
+/// Rgb8 with unchecked 8-byte gathers (two pixels of a row and two bytes beyond): the
+/// portable path (CPUs without AVX2 run it; [`rgb_shuffle_avx2`] does the same with one
+/// byte shuffle per pixel).
 ///
 /// # Safety
 /// `o + stride + 8 <= s.len()` for every offset `o` of `blocks`.
@@ -761,13 +763,48 @@ unsafe fn gray_fast_avx2(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u
     unsafe { gray_fast(s, stride, blocks, d, bits) }
 }
 
-/// [`rgb_fast`] compiled for AVX2.
+/// Rgb8 with AVX2 (and the SSSE3 byte shuffle it implies): the gather pass builds each
+/// pixel's three packed neighbourhoods with one shuffle of its two 8-byte row reads,
+/// instead of the twelve shifts and masks per channel of [`rgb_fast`]; the arithmetic
+/// pass is [`rgb_blocks`]'s, so the output is the same bit for bit.
 ///
 /// # Safety
 /// As [`rgb_fast`], and the CPU supports AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn rgb_fast_avx2(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], bits: u32) {
-    // SAFETY: forwarded from the caller.
-    unsafe { rgb_fast(s, stride, blocks, d, bits) }
+unsafe fn rgb_shuffle_avx2(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], bits: u32) {
+    use std::arch::x86_64::{
+        __m128i, _mm_loadl_epi64, _mm_set1_epi32, _mm_setr_epi8, _mm_shuffle_epi8,
+        _mm_storeu_si128, _mm_unpacklo_epi64,
+    };
+    let base = s.as_ptr();
+    let round = 1i32 << (2 * bits - 1);
+    // Row bytes a0..a7 | b0..b7 → per channel c: a[c], a[c+3], b[c], b[c+3].
+    let order = _mm_setr_epi8(0, 3, 8, 11, 1, 4, 9, 12, 2, 5, 10, 13, -1, -1, -1, -1);
+    // Four slack entries: each pixel stores 16 bytes at its 12.
+    let mut px = [0u32; 3 * BLOCK + 4];
+    let mut f3 = [0u32; 3 * BLOCK + 4];
+    blocks.for_each(|start, oc, fc| {
+        let n = oc.len().min(fc.len()).min(BLOCK);
+        let Some(dc) = d.get_mut(3 * start..3 * (start + n)) else {
+            return;
+        };
+        for (k, (&o, &f)) in oc.iter().zip(fc).take(n).enumerate() {
+            // SAFETY: o + stride + 8 <= s.len() (the caller's guarantee); k < BLOCK, so
+            // both 16-byte stores end at 3k + 4 <= 3 BLOCK + 1 entries.
+            unsafe {
+                let a = _mm_loadl_epi64(base.add(o as usize).cast::<__m128i>());
+                let b = _mm_loadl_epi64(base.add(o as usize + stride).cast::<__m128i>());
+                let p = _mm_shuffle_epi8(_mm_unpacklo_epi64(a, b), order);
+                _mm_storeu_si128(px.as_mut_ptr().add(3 * k).cast::<__m128i>(), p);
+                _mm_storeu_si128(
+                    f3.as_mut_ptr().add(3 * k).cast::<__m128i>(),
+                    _mm_set1_epi32(f as i32),
+                );
+            }
+        }
+        for ((o, &p), &f) in dc.iter_mut().zip(&px).zip(&f3) {
+            *o = lerp_packed(p, f, bits, round);
+        }
+    });
 }
