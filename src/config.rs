@@ -12,7 +12,7 @@
 //! values ([`view::parse_config`](crate::view::parse_config) takes text).
 //!
 //! ```
-//! use fovea::config::{load_view_config, select_views};
+//! use fovea::config::select_views;
 //! use fovea::view::ViewConfig;
 //!
 //! // `--views fovea,polar` on the default view set.
