@@ -43,6 +43,13 @@ fn check_size(path: &Path, width: u32, height: u32) -> Result<()> {
     Ok(())
 }
 
+/// `image`'s errors repeat their cause in their own message (`Format error decoding Png:
+/// X`, with `X` again as `source()`): keep the message, drop the chain, so `{:#}` prints
+/// the cause once.
+fn image_error(action: &str, path: &Path, e: image::ImageError) -> anyhow::Error {
+    anyhow::anyhow!("{action} {}: {e}", path.display())
+}
+
 fn reader(path: &Path) -> Result<ImageReader<std::io::BufReader<std::fs::File>>> {
     ImageReader::open(path)
         .and_then(ImageReader::with_guessed_format)
@@ -54,13 +61,13 @@ pub fn load_png(path: &Path) -> Result<Image> {
     // The header alone first: its size decides whether the pixels are decoded at all.
     let (width, height) = reader(path)?
         .into_dimensions()
-        .with_context(|| format!("reading image {}", path.display()))?;
+        .map_err(|e| image_error("reading image", path, e))?;
     check_size(path, width, height)?;
     let mut decoder = reader(path)?;
     decoder.limits(limits());
     let img = decoder
         .decode()
-        .with_context(|| format!("reading image {}", path.display()))?;
+        .map_err(|e| image_error("reading image", path, e))?;
     // The file may have changed between the two opens: check what was decoded, too.
     check_size(path, img.width(), img.height())?;
     let (w, h) = (img.width() as usize, img.height() as usize);
@@ -86,8 +93,7 @@ pub fn save_png(img: &Image, path: &Path) -> Result<()> {
     if img.data.len() != img.width * img.height * img.kind.channels() {
         bail!("internal: image buffer size does not match {w}×{h}");
     }
-    image::save_buffer(path, &img.data, w, h, color)
-        .with_context(|| format!("writing {}", path.display()))
+    image::save_buffer(path, &img.data, w, h, color).map_err(|e| image_error("writing", path, e))
 }
 
 #[cfg(test)]
@@ -150,6 +156,16 @@ mod tests {
         std::fs::write(&path, crafted_png(16384, 16384)).unwrap();
         let err = format!("{:#}", load_png(&path).unwrap_err());
         assert!(err.contains("is 16384×16384 pixels"), "{err}");
+    }
+
+    #[test]
+    fn a_corrupt_image_names_its_cause_once() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("corrupt.png");
+        std::fs::write(&path, crafted_png(10, 10)).unwrap();
+        let err = format!("{:#}", load_png(&path).unwrap_err());
+        assert!(err.contains("reading image"), "{err}");
+        assert_eq!(err.matches("Corrupt deflate stream").count(), 1, "{err}");
     }
 
     #[test]
