@@ -55,6 +55,7 @@ pub use reader::{
 };
 pub use writer::{Compression, Recorder, RecorderOptions, RecorderSummary, StreamId};
 
+use crate::error::Chain;
 use crate::frame::{Frame, FrameFormat, FramePool, SequenceTracker, SourceStats, StreamInfo};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -519,7 +520,7 @@ pub fn record_from(
                     }
                 }
                 if let Err(e) = recorder.write_frame(id, &frame) {
-                    break RunEnd::WriteFailed(error_chain(&e));
+                    break RunEnd::WriteFailed(Chain(&e).to_string());
                 }
                 frames += 1;
                 progress(frames, secs);
@@ -533,7 +534,7 @@ pub fn record_from(
     let finished = recorder.finish();
     let failure = match (&end, &finished) {
         (RunEnd::WriteFailed(e), _) => Some(e.clone()),
-        (_, Err(e)) => Some(error_chain(e)),
+        (_, Err(e)) => Some(Chain(e).to_string()),
         _ => None,
     };
     let file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
@@ -548,7 +549,7 @@ pub fn record_from(
     };
     let end = match (end, finished) {
         (RunEnd::WriteFailed(e), _) => RunEnd::WriteFailed(e),
-        (_, Err(e)) => RunEnd::WriteFailed(error_chain(&e)),
+        (_, Err(e)) => RunEnd::WriteFailed(Chain(&e).to_string()),
         (end, Ok(_)) => end,
     };
     Ok(RecordRun {
@@ -558,21 +559,6 @@ pub fn record_from(
         status,
         file_bytes,
     })
-}
-
-/// An error and its causes, each once, `: `-separated.
-fn error_chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cause = e.source();
-    while let Some(c) = cause {
-        let m = c.to_string();
-        if !s.ends_with(&m) {
-            s.push_str(": ");
-            s.push_str(&m);
-        }
-        cause = c.source();
-    }
-    s
 }
 
 #[cfg(test)]
