@@ -11,15 +11,10 @@ use std::path::{Path, PathBuf};
 
 /// Variants known to repeat their source, in modules whose owners fix them; new ones are
 /// errors. (File, message) pairs; remove an entry when its variant is fixed.
-const KNOWN: &[(&str, &str)] = &[
-    ("src/source/mod.rs", "{device}: {op}: {source}"),
-    ("src/view/mod.rs", "view '{view}': {source}"),
-    ("src/sim/scene.rs", "{path}: {source}"),
-    (
-        "src/pipeline/mod.rs",
-        "pipeline: cannot start the {what} thread: {source}",
-    ),
-];
+const KNOWN: &[(&str, &str)] = &[(
+    "src/pipeline/mod.rs",
+    "pipeline: cannot start the {what} thread: {source}",
+)];
 
 fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
@@ -126,4 +121,215 @@ fn the_scanner_finds_a_repeated_source() {
     let attr = attribute(fine, 0);
     let field = source_field(variant_body(fine, attr.len())).unwrap();
     assert!(!attr.contains(&format!("{{{field}}}")));
+}
+
+// The variants fixed above, through the public API: the message says what and where, the
+// cause comes once, from `source()`, and `Chain` prints both.
+
+/// How often `needle` stands in `text`.
+fn count(text: &str, needle: &str) -> usize {
+    text.matches(needle).count()
+}
+
+const ENOENT: &str = "No such file or directory (os error 2)";
+
+#[test]
+fn a_missing_calibration_names_the_file_and_its_cause_once() {
+    use fovea::calib::{CalibError, Calibration};
+    use fovea::error::Chain;
+    let path = Path::new("/nonexistent/fovea-calib.ron");
+    let err = Calibration::load(path).unwrap_err();
+    assert!(
+        matches!(&err, CalibError::Io { path: p, .. } if p == path),
+        "{err:?}"
+    );
+    let text = Chain(&err).to_string();
+    assert_eq!(
+        text,
+        format!(
+            "cannot load the calibration: cannot read {}: {ENOENT}",
+            path.display()
+        )
+    );
+}
+
+#[test]
+fn calibrations_and_scenes_are_read_with_the_crate_limit() {
+    // Both loaders read through fovea::io::read_text_limited: /dev/zero is refused at
+    // TEXT_FILE_LIMIT instead of read until memory runs out, and the error says so.
+    use fovea::calib::{CalibError, Calibration};
+    use fovea::io::{ReadError, TEXT_FILE_LIMIT};
+    use fovea::sim::scene::{Scene, SceneError};
+    let zero = Path::new("/dev/zero");
+    let err = Calibration::load(zero).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            CalibError::Io { source: ReadError::TooLarge { limit, .. }, .. } if *limit == TEXT_FILE_LIMIT
+        ),
+        "{err:?}"
+    );
+    let err = Scene::load(zero).unwrap_err();
+    assert!(
+        matches!(
+            &err,
+            SceneError::Io { source: ReadError::TooLarge { limit, .. }, .. } if *limit == TEXT_FILE_LIMIT
+        ),
+        "{err:?}"
+    );
+}
+
+#[test]
+fn a_missing_scene_prints_its_cause_once() {
+    use fovea::error::Chain;
+    use fovea::sim::scene::Scene;
+    let path = Path::new("/nonexistent/fovea-scene.ron");
+    let err = Scene::load(path).unwrap_err();
+    let text = Chain(&err).to_string();
+    assert_eq!(
+        text,
+        format!(
+            "cannot load the scene: cannot read {}: {ENOENT}",
+            path.display()
+        )
+    );
+    // Opened as a source, the scene's error is the source's reason, cause included.
+    let spec: fovea::source::SourceSpec = format!("sim:{}", path.display()).parse().unwrap();
+    let err = fovea::source::open(&spec, &Default::default())
+        .err()
+        .expect("a missing scene is an error");
+    let text = Chain(&err).to_string();
+    assert_eq!(count(&text, ENOENT), 1, "{text}");
+    assert_eq!(count(&text, &path.display().to_string()), 2, "{text}"); // sim:… and the read
+}
+
+#[test]
+fn a_scene_whose_calibration_is_missing_says_why() {
+    // The scene reports the calibration's error as its Invalid message: the whole chain
+    // (`to_string()` alone would say "cannot load the calibration" and nothing else).
+    use fovea::sim::scene::{Scene, SceneError};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene.ron");
+    std::fs::write(
+        &scene,
+        "Scene(\n  target: Checkerboard(rows: 7, cols: 9, square: 24.0),\n  geometry: \
+         Plane(distance: 150.0),\n  lens: Calibration(\"missing.ron\"),\n  sensor: (width: \
+         320, height: 240, fps: 30.0),\n)\n",
+    )
+    .unwrap();
+    let err = Scene::load(&scene).unwrap_err();
+    assert!(matches!(err, SceneError::Invalid { .. }), "{err:?}");
+    let text = err.to_string();
+    assert!(
+        text.contains("cannot load the calibration: cannot read "),
+        "{text}"
+    );
+    assert!(text.contains("missing.ron"), "{text}");
+    assert_eq!(count(&text, ENOENT), 1, "{text}");
+}
+
+#[test]
+fn a_device_that_cannot_be_opened_prints_its_cause_once() {
+    use fovea::error::Chain;
+    use fovea::source::SourceError;
+    // A directory opens with EISDIR: an I/O error (not a disconnect).
+    let dir = tempfile::tempdir().unwrap();
+    let spec: fovea::source::SourceSpec = format!("v4l2:{}", dir.path().display()).parse().unwrap();
+    let err = fovea::source::open(&spec, &Default::default())
+        .err()
+        .expect("a directory is no camera");
+    assert!(matches!(err, SourceError::Io { .. }), "{err:?}");
+    let cause = std::error::Error::source(&err).unwrap().to_string();
+    assert!(!err.to_string().contains(&cause), "{err}");
+    let text = Chain(&err).to_string();
+    assert_eq!(text, format!("{}: open: {cause}", dir.path().display()));
+}
+
+#[test]
+fn a_failing_source_feeds_the_recorder_its_whole_error() {
+    // A source whose frames fail with an I/O error: the recorder's feed gets the chain
+    // (device, operation and OS error), not the outermost message alone.
+    use fovea::frame::{Frame, FramePool};
+    use fovea::record::{Fed, FrameFeed};
+    use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
+    use std::time::Duration;
+    struct Failing(Box<dyn FrameSource>);
+    impl FrameSource for Failing {
+        fn stream(&self) -> &StreamInfo {
+            FrameSource::stream(&*self.0)
+        }
+        fn start(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn next_frame(&mut self, _: &FramePool, _: Duration) -> Result<Frame, SourceError> {
+            Err(SourceError::Io {
+                device: "/dev/video7".into(),
+                op: "VIDIOC_DQBUF".into(),
+                source: std::io::Error::from_raw_os_error(5), // EIO
+            })
+        }
+        fn stats(&self) -> SourceStats {
+            FrameSource::stats(&*self.0)
+        }
+    }
+    let spec: fovea::source::SourceSpec = "pattern:GREY:16x8@30".parse().unwrap();
+    let mut src = Failing(fovea::source::open(&spec, &Default::default()).unwrap());
+    let pool = FramePool::new(1);
+    match src.next_fed(&pool, Duration::from_millis(1)) {
+        Fed::Failed(reason) => assert_eq!(
+            reason,
+            "/dev/video7: VIDIOC_DQBUF: Input/output error (os error 5)"
+        ),
+        _ => panic!("expected a failure"),
+    }
+}
+
+#[test]
+fn an_invalid_view_prints_the_model_error_once() {
+    use fovea::calib::Calibration;
+    use fovea::error::Chain;
+    use fovea::view::{View, ViewError, ViewKind, ViewSpec};
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, Path::new("example-waf.ron")).unwrap();
+    let cam = calib.for_frame(64, 48).unwrap().camera();
+    let mut bad = ViewSpec::new(ViewKind::Whole { lens: None });
+    bad.adwaf.theta1_deg = 5.0;
+    let Err(err) = View::new(&bad, &cam) else {
+        panic!("θ1 of 5° is invalid")
+    };
+    assert!(matches!(err, ViewError::Model { .. }), "{err:?}");
+    let cause = std::error::Error::source(&err).unwrap().to_string();
+    let text = Chain(&err).to_string();
+    assert_eq!(text, format!("view '{}': {cause}", bad.name()));
+}
+
+#[test]
+fn a_view_whose_plan_cannot_be_built_prints_the_remap_error_once() {
+    use fovea::calib::Calibration;
+    use fovea::error::Chain;
+    use fovea::remap::{InputLayout, Interp, PixelKind};
+    use fovea::view::{View, ViewError, ViewKind, ViewSpec};
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, Path::new("example-waf.ron")).unwrap();
+    let cam = calib.for_frame(64, 48).unwrap().camera();
+    let spec = ViewSpec::new(ViewKind::Fovea { size: Some(16) });
+    let view = View::new(&spec, &cam).unwrap();
+    let lut = view.lut().unwrap();
+    // A stride shorter than a row: the plan refuses the input.
+    let input = InputLayout {
+        width: 64,
+        height: 48,
+        stride: 10,
+        kind: PixelKind::Gray8,
+    };
+    let Err(err) = view.remapper(&lut, Interp::Nearest, input, [0; 3]) else {
+        panic!("a stride shorter than a row is refused")
+    };
+    assert!(matches!(err, ViewError::Remap { .. }), "{err:?}");
+    let cause = std::error::Error::source(&err).unwrap().to_string();
+    let text = Chain(&err).to_string();
+    assert_eq!(text, format!("view '{}': {cause}", spec.name()));
 }

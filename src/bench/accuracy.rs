@@ -14,6 +14,7 @@
 
 use super::time_median;
 use crate::calib::Calibration;
+use crate::error::Chain;
 use crate::remap::reference::{compare, downsampled_mask, ErrorStats};
 use crate::remap::{Image, InputLayout, Interp, LutPrecision, PixelKind, RemapError};
 use crate::view::{View, ViewError, ViewSpec};
@@ -410,7 +411,7 @@ pub fn run(inputs: &[Input], options: &Options) -> Result<Report, BenchError> {
     match py {
         Some(py) => match py.run() {
             Ok(recs) => report.opencv.extend(recs),
-            Err(e) => report.notes.push(e.to_string()),
+            Err(e) => report.notes.push(Chain(&e).to_string()),
         },
         None => report.notes.push(
             "no Python with cv2 (run benches/setup-opencv-venv.sh, or give --python or \

@@ -26,9 +26,10 @@
 
 pub mod ron_error;
 
+use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
 use glam::DVec2;
-use ron_error::{field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES};
+use ron_error::{field_position, parse_error_position};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -84,14 +85,18 @@ pub struct Calibration {
 /// Why a calibration could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
-    /// The file could not be read.
-    #[error("cannot read calibration {}", path.display())]
+    /// The file could not be read: missing, unreadable, larger than
+    /// [`TEXT_FILE_LIMIT`], not UTF-8. The cause names the file and is the `source()`, not
+    /// part of this message: print the error with [`crate::error::Chain`] or anyhow's
+    /// `{:#}` ("cannot load the calibration: cannot read x.ron: No such file or directory
+    /// (os error 2)").
+    #[error("cannot load the calibration")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
+        /// Why it could not be read.
         #[source]
-        source: std::io::Error,
+        source: ReadError,
     },
     /// The file is not a valid RON `Calibration(...)`.
     #[error("{}:{line}:{column}: {message}", path.display())]
@@ -136,11 +141,10 @@ pub enum CalibError {
 impl Calibration {
     /// Read and validate a calibration file.
     pub fn load(path: &Path) -> Result<Calibration, CalibError> {
-        let text =
-            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| CalibError::Io {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let text = read_text_limited(path, TEXT_FILE_LIMIT).map_err(|source| CalibError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_ron(&text, path)
     }
 

@@ -6,15 +6,8 @@
 //! text: [`field_position`] returns the line and column where `field:` (or `field(`, for
 //! an enum variant written as a field) is first written outside a comment.
 //!
-//! Text only: no I/O, apart from [`read_to_string_limited`], which reads a file with a
-//! size limit before it is parsed.
-
-use std::io::Read;
-use std::path::Path;
-
-/// Largest RON file (calibration, scene) read, bytes: far above any real file, small
-/// enough that `/dev/zero` or a wrong path to a video cannot exhaust memory.
-pub const MAX_RON_FILE_BYTES: u64 = 4 << 20;
+//! Text only, no I/O: the loaders read their files through [`crate::io::read_text_limited`]
+//! and hand the text here.
 
 /// `(line, column, message)` of a RON parse error, 1-based.
 pub fn parse_error_position(e: &ron::error::SpannedError) -> (usize, usize, String) {
@@ -45,21 +38,6 @@ pub fn field_position(text: &str, field: &str) -> Option<(usize, usize)> {
     None
 }
 
-/// Read a text file of at most `limit` bytes; a larger file is an `InvalidData` error
-/// that says so (before more than `limit + 1` bytes are read).
-pub fn read_to_string_limited(path: &Path, limit: u64) -> std::io::Result<String> {
-    let file = std::fs::File::open(path)?;
-    let mut text = String::new();
-    file.take(limit + 1).read_to_string(&mut text)?;
-    if text.len() as u64 > limit {
-        return Err(std::io::Error::new(
-            std::io::ErrorKind::InvalidData,
-            format!("larger than the {limit}-byte limit for a RON file"),
-        ));
-    }
-    Ok(text)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -77,15 +55,5 @@ mod tests {
         );
         assert_eq!(field_position(text, "missing"), None);
         assert_eq!(field_position(text, ""), None);
-    }
-
-    #[test]
-    fn a_file_over_the_limit_is_refused() {
-        let path = std::env::temp_dir().join(format!("fovea-ron-limit-{}.ron", std::process::id()));
-        std::fs::write(&path, "x".repeat(100)).unwrap();
-        assert!(read_to_string_limited(&path, 100).is_ok());
-        let e = read_to_string_limited(&path, 99).unwrap_err();
-        assert!(e.to_string().contains("99-byte limit"), "{e}");
-        std::fs::remove_file(&path).ok();
     }
 }

@@ -612,9 +612,15 @@ impl CaptureCtx {
             match (self.factory)() {
                 Ok(mut src) => match src.start() {
                     Ok(()) => return Some(src),
-                    Err(e) => tracing::debug!("{}: restart failed: {e}", self.name),
+                    Err(e) => tracing::debug!(
+                        "{}: restart failed: {}",
+                        self.name,
+                        crate::error::Chain(&e)
+                    ),
                 },
-                Err(e) => tracing::debug!("{}: reopen failed: {e}", self.name),
+                Err(e) => {
+                    tracing::debug!("{}: reopen failed: {}", self.name, crate::error::Chain(&e))
+                }
             }
             wait = (wait * 2).min(self.backoff.1);
         }
@@ -714,7 +720,7 @@ impl ProcessCtx {
                         failed_format = Some((w, h));
                         viewset = None;
                         self.publisher.status(&Status::ViewsFailed {
-                            reason: e.to_string(),
+                            reason: crate::error::Chain(&e).to_string(),
                         });
                         self.count(|c| c.dropped_remap += 1);
                         continue;

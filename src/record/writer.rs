@@ -3,6 +3,7 @@
 use super::meta::stream_metadata;
 use super::proto::{self, ImageFields};
 use super::RecordError;
+use crate::error::Chain;
 use crate::frame::{Frame, PixelFormat, StreamInfo};
 use std::fs::File;
 use std::io::{BufWriter, Seek, SeekFrom, Write};
@@ -499,10 +500,10 @@ impl Drop for Recorder {
             return;
         }
         if let Err(e) = self.close(w) {
-            tracing::warn!("{e}");
+            tracing::warn!("{}", Chain(&e));
         }
         if let Err(e) = self.place() {
-            tracing::warn!("{e}");
+            tracing::warn!("{}", Chain(&e));
         }
     }
 }

@@ -20,9 +20,9 @@
 //! loaded scene is the crate's one camera model, [`Camera`]: non-square pixels included.
 
 use super::camera::Motion;
-use crate::calib::ron_error::{
-    field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES,
-};
+use crate::calib::ron_error::{field_position, parse_error_position};
+use crate::error::Chain;
+use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, LensSpec, ModelError, Pose};
 use crate::view::scene::Checkerboard;
 use glam::{DMat3, DVec2, DVec3};
@@ -287,13 +287,18 @@ impl Effect {
 /// A problem with a scene file.
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
+    /// The file could not be read: missing, unreadable, larger than
+    /// [`TEXT_FILE_LIMIT`], not UTF-8. The cause names the file and is the `source()`, not
+    /// part of this message: print the error with [`crate::error::Chain`] or anyhow's
+    /// `{:#}` ("cannot load the scene: cannot read x.ron: No such file or directory (os
+    /// error 2)").
+    #[error("cannot load the scene")]
     Io {
         /// The file.
         path: PathBuf,
-        /// Why.
-        source: std::io::Error,
+        /// Why it could not be read.
+        #[source]
+        source: ReadError,
     },
     /// The file is not a valid scene (syntax, unknown or missing field, wrong type).
     #[error("{path}:{line}:{col}: {message}")]
@@ -326,11 +331,10 @@ pub enum SceneError {
 impl Scene {
     /// Load and validate a scene file.
     pub fn load(path: &Path) -> Result<LoadedScene, SceneError> {
-        let text =
-            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|source| SceneError::Io {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let text = read_text_limited(path, TEXT_FILE_LIMIT).map_err(|source| SceneError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(&text, path)
     }
 
@@ -686,7 +690,7 @@ impl Scene {
             LensSource::Calibration(file) => {
                 let full = path.parent().unwrap_or(Path::new(".")).join(file);
                 let calib = crate::calib::Calibration::load(&full)
-                    .map_err(|e| invalid("Calibration", e.to_string()))?;
+                    .map_err(|e| invalid("Calibration", Chain(&e).to_string()))?;
                 let calib = calib.for_frame(s.width, s.height).map_err(|e| {
                     invalid(
                         "Calibration",

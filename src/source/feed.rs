@@ -16,7 +16,7 @@ impl<S: FrameSource + ?Sized> FrameFeed for S {
             Ok(frame) => Fed::Frame(frame),
             Err(SourceError::Timeout { .. }) => Fed::Timeout,
             Err(SourceError::EndOfStream { .. }) => Fed::End,
-            Err(e) => Fed::Failed(e.to_string()),
+            Err(e) => Fed::Failed(crate::error::Chain(&e).to_string()),
         }
     }
     fn feed_stats(&self) -> SourceStats {

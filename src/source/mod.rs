@@ -88,13 +88,14 @@ pub enum SourceError {
         source_name: String,
     },
     /// The device could not be opened or queried.
-    #[error("{device}: {op}: {source}")]
+    #[error("{device}: {op}")]
     Io {
         /// Device path.
         device: String,
         /// What fovea was doing (`VIDIOC_S_FMT`, `open`, …).
         op: String,
-        /// The OS error.
+        /// The OS error (the cause in the chain, not repeated in the message: print the
+        /// error with [`crate::error::Chain`] or anyhow's `{:#}`).
         #[source]
         source: std::io::Error,
     },

@@ -59,7 +59,7 @@ impl SimSource {
     pub fn open(path: &Path, options: SimOptions) -> Result<SimSource, SourceError> {
         let scene = Scene::load(path).map_err(|e| SourceError::Negotiation {
             device: format!("sim:{}", path.display()),
-            reason: e.to_string(),
+            reason: crate::error::Chain(&e).to_string(),
         })?;
         Ok(Self::from_simulator(
             Simulator::new(scene),

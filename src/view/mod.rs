@@ -62,7 +62,7 @@ use std::f64::consts::TAU;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ViewError {
     /// The view's lens parameters are invalid.
-    #[error("view '{view}': {source}")]
+    #[error("view '{view}'")]
     Model {
         /// The view's name.
         view: String,
@@ -71,7 +71,7 @@ pub enum ViewError {
         source: ModelError,
     },
     /// The LUT or plan could not be built (size, memory).
-    #[error("view '{view}': {source}")]
+    #[error("view '{view}'")]
     Remap {
         /// The view's name.
         view: String,

@@ -485,9 +485,9 @@ pub fn list_devices() -> (Vec<DeviceListing>, Vec<(PathBuf, String)>) {
             Ok(dev) => match describe(&dev) {
                 Ok(l) if l.caps.capture => found.push(l),
                 Ok(_) => {}
-                Err(e) => errors.push((path, e.to_string())),
+                Err(e) => errors.push((path, crate::error::Chain(&e).to_string())),
             },
-            Err(e) => errors.push((path, e.to_string())),
+            Err(e) => errors.push((path, crate::error::Chain(&e).to_string())),
         }
     }
     (found, errors)
