@@ -264,8 +264,10 @@ fn record_fails_at_once_when_another_recording_holds_the_path() {
     let dir = out_dir("busy");
     let path = dir.join("busy.mcap");
     let holder = fovea::record::Recorder::create(&path, Default::default()).unwrap();
-    let output = fovea()
-        .args([
+    // The same command twice: while the path is held, then once it is free.
+    let record = || {
+        let mut cmd = fovea();
+        cmd.args([
             "record",
             "--source",
             "pattern:GREY:16x8@30",
@@ -273,9 +275,10 @@ fn record_fails_at_once_when_another_recording_holds_the_path() {
             "5",
             "--out",
         ])
-        .arg(&path)
-        .output()
-        .unwrap();
+        .arg(&path);
+        cmd
+    };
+    let output = record().output().unwrap();
     assert!(!output.status.success());
     let err = String::from_utf8_lossy(&output.stderr);
     assert!(
@@ -284,18 +287,7 @@ fn record_fails_at_once_when_another_recording_holds_the_path() {
     );
     drop(holder);
     // Free again: the same command now succeeds.
-    fovea()
-        .args([
-            "record",
-            "--source",
-            "pattern:GREY:16x8@30",
-            "--frames",
-            "5",
-            "--out",
-        ])
-        .arg(&path)
-        .assert()
-        .success();
+    record().assert().success();
 }
 
 #[test]

@@ -244,21 +244,21 @@ fn a_corrupt_chunk_is_skipped_and_the_rest_read() {
         .into_iter()
         .filter(|r| r.1 == 0x06)
         .collect();
+    // The clean file with one byte in the middle of chunk `k` flipped, read back.
+    let read_with_chunk_corrupted = |k: usize| {
+        let (start, _, len) = chunks[k];
+        let mut bytes = clean.clone();
+        bytes[start + len / 2] ^= 0x55;
+        std::fs::write(&path, &bytes).unwrap();
+        read_all(&path)
+    };
     // The first chunk holds only the schema and channel records: losing it loses nothing,
     // since the stream's Metadata record (outside chunks) names the channel too.
-    let (start, _, len) = chunks[0];
-    let mut bytes = clean.clone();
-    bytes[start + len / 2] ^= 0x55;
-    std::fs::write(&path, &bytes).unwrap();
-    let (got, r) = read_all(&path);
+    let (got, r) = read_with_chunk_corrupted(0);
     assert_eq!(r.skipped_chunks(), 1);
     assert_same(&got, &want);
     // A chunk of frames: those frames are lost, the others read.
-    let (start, _, len) = chunks[1];
-    let mut bytes = clean.clone();
-    bytes[start + len / 2] ^= 0x55;
-    std::fs::write(&path, &bytes).unwrap();
-    let (got, r) = read_all(&path);
+    let (got, r) = read_with_chunk_corrupted(1);
     assert_eq!(r.skipped_chunks(), 1);
     assert!(!got.is_empty() && got.len() < want.len());
     // What survives is exactly the frames of the other chunks.

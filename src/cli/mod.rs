@@ -127,6 +127,11 @@ pub(crate) fn print_json<T: serde::Serialize>(value: &T) -> Result<()> {
     print_out(&text)
 }
 
+/// A [`table`]'s header row.
+pub(crate) fn header(names: &[&str]) -> Vec<String> {
+    names.iter().map(|s| s.to_string()).collect()
+}
+
 /// Format rows as an aligned table: the first row is the header; numeric columns are
 /// right-aligned.
 pub(crate) fn table(rows: &[Vec<String>]) -> String {

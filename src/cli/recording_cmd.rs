@@ -120,7 +120,7 @@ fn info(args: InfoArgs) -> Result<()> {
             }
         ));
     }
-    let mut rows = vec![[
+    let mut rows = vec![super::header(&[
         "topic",
         "format",
         "frames",
@@ -129,10 +129,7 @@ fn info(args: InfoArgs) -> Result<()> {
         "gaps",
         "crc_failed",
         "device",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect::<Vec<_>>()];
+    ])];
     for s in &stats.streams {
         let d = s.duration_s();
         let fps = if d > 0.0 && s.frames > 1 {
@@ -266,7 +263,7 @@ fn damage(args: DamageArgs) -> Result<()> {
     if args.json {
         return print_json(&trials);
     }
-    let mut rows = vec![[
+    let mut rows = vec![super::header(&[
         "seed",
         "frames",
         "touched",
@@ -274,10 +271,7 @@ fn damage(args: DamageArgs) -> Result<()> {
         "flagged",
         "lost_touched",
         "lost_untouched",
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect::<Vec<_>>()];
+    ])];
     for t in &trials {
         rows.push(
             [
