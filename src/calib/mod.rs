@@ -26,9 +26,10 @@
 
 pub mod ron_error;
 
+use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
 use glam::DVec2;
-use ron_error::{field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES};
+use ron_error::{field_position, parse_error_position};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -86,14 +87,18 @@ pub struct Calibration {
 /// Why a calibration could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum CalibError {
-    /// The file could not be read. The OS error is part of the message and deliberately
-    /// not a `#[source]`, so that a `{:#}` chain prints it once.
-    #[error("cannot read calibration {}: {error}", path.display())]
+    /// The file could not be read: missing, unreadable, larger than
+    /// [`TEXT_FILE_LIMIT`], not UTF-8. The cause names the file and is the `source()`, not
+    /// part of this message: print the error with [`crate::error::Chain`] or anyhow's
+    /// `{:#}` ("cannot load the calibration: cannot read x.ron: No such file or directory
+    /// (os error 2)").
+    #[error("cannot load the calibration")]
     Io {
         /// The file.
         path: PathBuf,
-        /// The OS error.
-        error: std::io::Error,
+        /// Why it could not be read.
+        #[source]
+        source: ReadError,
     },
     /// The file is not a valid RON `Calibration(...)`.
     #[error("{}:{line}:{column}: {message}", path.display())]
@@ -138,11 +143,10 @@ pub enum CalibError {
 impl Calibration {
     /// Read and validate a calibration file.
     pub fn load(path: &Path) -> Result<Calibration, CalibError> {
-        let text =
-            read_to_string_limited(path, MAX_RON_FILE_BYTES).map_err(|error| CalibError::Io {
-                path: path.to_path_buf(),
-                error,
-            })?;
+        let text = read_text_limited(path, TEXT_FILE_LIMIT).map_err(|source| CalibError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::from_ron(&text, path)
     }
 

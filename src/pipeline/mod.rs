@@ -912,9 +912,15 @@ impl CaptureCtx {
             match (self.factory)() {
                 Ok(mut src) => match src.start() {
                     Ok(()) => return Some(src),
-                    Err(e) => tracing::debug!("{}: restart failed: {e}", self.name),
+                    Err(e) => tracing::debug!(
+                        "{}: restart failed: {}",
+                        self.name,
+                        crate::error::Chain(&e)
+                    ),
                 },
-                Err(e) => tracing::debug!("{}: reopen failed: {e}", self.name),
+                Err(e) => {
+                    tracing::debug!("{}: reopen failed: {}", self.name, crate::error::Chain(&e))
+                }
             }
             wait = (wait * 2).min(self.backoff.1);
         }
