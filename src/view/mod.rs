@@ -61,7 +61,8 @@ use std::f64::consts::TAU;
 /// Why a view could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ViewError {
-    /// The view's lens parameters are invalid.
+    /// The view's lens parameters are invalid (the model's error is the `source()`, not
+    /// repeated here: print with [`crate::error::Chain`] or anyhow's `{:#}`).
     #[error("view '{view}'")]
     Model {
         /// The view's name.
@@ -70,7 +71,8 @@ pub enum ViewError {
         #[source]
         source: ModelError,
     },
-    /// The LUT or plan could not be built (size, memory).
+    /// The LUT or plan could not be built (size, memory); the remap error is the
+    /// `source()`, not repeated here.
     #[error("view '{view}'")]
     Remap {
         /// The view's name.
