@@ -287,7 +287,7 @@ impl ProcessCtx {
             let mut slot = match slot {
                 Ok(s) => s,
                 Err(e) => {
-                    self.view_failed(state, view.name(), &e.to_string());
+                    self.view_failed(state, view.name(), &chain(&e));
                     continue;
                 }
             };
@@ -359,7 +359,7 @@ impl ProcessCtx {
             Err(e) => {
                 let name = slot.view.clone();
                 let reason = match e {
-                    JobError::Remap(e) => e.to_string(),
+                    JobError::Remap(e) => chain(&e),
                     JobError::Panicked(m) => format!("the kernel panicked: {m}"),
                     JobError::Shared => "internal: output slot shared".to_string(),
                 };

@@ -205,19 +205,9 @@ impl SinkShared {
     }
 }
 
-/// An error and all its causes on one line, each once.
-pub(crate) fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut cur = e.source();
-    while let Some(c) = cur {
-        let text = c.to_string();
-        if !s.ends_with(&text) {
-            s.push_str(": ");
-            s.push_str(&text);
-        }
-        cur = c.source();
-    }
-    s
+/// An error and all its causes on one line, each once: the crate's one printer.
+pub(crate) fn chain(e: &(dyn std::error::Error + 'static)) -> String {
+    crate::error::Chain(e).to_string()
 }
 
 /// The body of a sink's thread: feed it until the channel closes or it fails, then finish.
