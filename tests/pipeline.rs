@@ -14,7 +14,7 @@ use fovea::pipeline::{
 use fovea::record::{Recorder, RecorderOptions};
 use fovea::source::replay::{Pacing, ReplayOptions};
 use fovea::source::{FrameSource, OpenOptions, SourceError, SourceSpec, SourceStats, StreamInfo};
-use fovea::view::ViewConfig;
+use fovea::view::{ViewConfig, ViewError};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
@@ -559,8 +559,10 @@ fn an_invalid_reconfiguration_is_rejected_and_the_old_views_keep_running() {
             Err(ReconfigureError::Invalid(e)) => {
                 let ok = match what {
                     "empty" => matches!(e, ViewSetError::Empty),
-                    "duplicate" => matches!(e, ViewSetError::DuplicateName { .. }),
-                    "bad name" => matches!(e, ViewSetError::BadName { .. }),
+                    "duplicate" => {
+                        matches!(e, ViewSetError::View(ViewError::DuplicateName { .. }))
+                    }
+                    "bad name" => matches!(e, ViewSetError::View(ViewError::BadName { .. })),
                     _ => matches!(e, ViewSetError::View(_)),
                 };
                 assert!(ok, "{what}: {e}");

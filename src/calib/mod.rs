@@ -23,11 +23,17 @@
 //! [`crate::model::Camera`]; [`Calibration::for_frame`] is the one rule for using it on
 //! frames of another size, and [`Calibration::from_intrinsics`] the one place a fit's
 //! result becomes a calibration (validated as a file is).
+//!
+//! A recording may name its calibration by a reference string; [`resolve_reference`]
+//! (module [`reference`]) turns that into a file: beside the recording, as given, or a
+//! bundled data file.
 
+pub mod reference;
 pub mod ron_error;
 
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
 use glam::DVec2;
+pub use reference::{resolve_reference, FoundBy, ResolvedReference};
 use ron_error::{field_position, parse_error_position, read_to_string_limited, MAX_RON_FILE_BYTES};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -120,6 +126,17 @@ pub enum CalibError {
         calibration: (u32, u32),
         /// The frames' size.
         frame: (u32, u32),
+    },
+    /// A calibration named by a recording ([`resolve_reference`]) is in none of the
+    /// places looked.
+    #[error("{}", reference::not_found_message(reference, recording, looked))]
+    ReferenceNotFound {
+        /// The reference as the recording stores it.
+        reference: String,
+        /// The recording.
+        recording: PathBuf,
+        /// Every place looked, each with why it was looked at.
+        looked: Vec<String>,
     },
     /// A field parses but its value is invalid.
     #[error("{}:{line}: field `{field}`: {message}", path.display())]

@@ -10,10 +10,10 @@ use fovea::pipeline::{
     Event, Pipeline, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status, ViewFilter,
 };
 use fovea::remap::{Interp, PixelKind};
-use fovea::source::replay::Pacing;
+use fovea::source::replay::{Pacing, ReplaySource};
 use fovea::source::sim::SimPacing;
-use fovea::source::{OpenOptions, SourceSpec};
-use std::path::PathBuf;
+use fovea::source::{FrameSource, OpenOptions, SourceSpec};
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -37,7 +37,8 @@ pub struct RunArgs {
     /// first V4L2 capture device, or the bundled recording when there is none.
     #[arg(long)]
     source: Option<SourceSpec>,
-    /// Calibration (RON); default calib/example-waf.ron.
+    /// Calibration (RON); default the one a replayed recording names (beside the
+    /// recording, as given, or bundled), else the bundled calib/example-waf.ron.
     #[arg(long)]
     calib: Option<PathBuf>,
     /// View set (RON `ViewConfig`); default whole, fovea, para-fovea, polar and RF grid.
@@ -158,20 +159,48 @@ impl Sink for PngSink {
     }
 }
 
+/// The calibration `fovea run` uses and why: `--calib`; else the one a replayed recording
+/// names ([`fovea::calib::resolve_reference`]; an error when it cannot be found); else the
+/// bundled example.
+fn choose_calibration(
+    given: Option<&Path>,
+    source: &SourceSpec,
+    options: &OpenOptions,
+) -> Result<(PathBuf, String)> {
+    if let Some(path) = given {
+        return Ok((path.to_path_buf(), "--calib".into()));
+    }
+    if let SourceSpec::Replay(recording) = source {
+        let replay = ReplaySource::open(recording, options.replay.clone())
+            .with_context(|| format!("opening {source}"))?;
+        if let Some(reference) = &replay.stream().calibration {
+            let found = fovea::calib::resolve_reference(reference, recording)?;
+            return Ok((
+                found.path,
+                format!(
+                    "named by the recording as {reference:?}, {}",
+                    found.found_by
+                ),
+            ));
+        }
+    }
+    let path = data_file(DEFAULT_CALIBRATION).context(
+        "no calibration: give --calib FILE.ron (your camera's calibration); the bundled \
+         example calibration is not installed",
+    )?;
+    Ok((
+        path,
+        "the bundled example: the source names no calibration; pass --calib FILE.ron for \
+         your camera"
+            .into(),
+    ))
+}
+
 pub fn run(args: RunArgs) -> Result<()> {
     let source = match args.source.clone() {
         Some(source) => source,
         None => default_source()?,
     };
-    let calib_path = match args.calib.clone() {
-        Some(path) => path,
-        None => data_file(DEFAULT_CALIBRATION).context(
-            "no calibration: give --calib FILE.ron (your camera's calibration); the bundled \
-             example calibration is not installed",
-        )?,
-    };
-    let calibration = Calibration::load(&calib_path)?;
-    let views = load_config(args.views.as_deref())?;
     let mut options = OpenOptions {
         capture: args.camera.capture_config()?,
         ..OpenOptions::default()
@@ -183,6 +212,10 @@ pub fn run(args: RunArgs) -> Result<()> {
     options.replay.pacing = replay_pacing;
     options.replay.looping = args.looping;
     options.sim.pacing = sim_pacing;
+    let (calib_path, why) = choose_calibration(args.calib.as_deref(), &source, &options)?;
+    eprintln!("fovea run: calibration {} ({why})", calib_path.display());
+    let calibration = Calibration::load(&calib_path)?;
+    let views = load_config(args.views.as_deref())?;
     let mut builder = Pipeline::builder()
         .source(source.clone(), options)
         .calibration(calibration)
@@ -217,10 +250,9 @@ pub fn run(args: RunArgs) -> Result<()> {
         .start()
         .with_context(|| format!("starting the pipeline on {source}"))?;
     eprintln!(
-        "fovea run: {source}: {} ({}), calibration {}",
+        "fovea run: {source}: {} ({})",
         pipeline.stream().format,
         pipeline.stream().card,
-        calib_path.display()
     );
     let interrupted = Arc::new(AtomicBool::new(false));
     {

@@ -10,8 +10,9 @@ use crate::remap::{InputLayout, Interp, PixelKind, Remapper};
 use crate::view::{View, ViewConfig, ViewError, ViewSpec};
 use std::sync::Arc;
 
-/// Most views one set may hold (each is a job per frame and a channel slot).
-pub const MAX_VIEWS: usize = 64;
+/// Most views one set may hold (each is a job per frame and a channel slot): the view
+/// module's limit, which [`ViewConfig::validate`] checks.
+pub use crate::view::MAX_VIEWS;
 
 /// How every view of a set samples its input.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -40,37 +41,6 @@ pub enum ViewSetError {
     /// No views at all.
     #[error("the view set is empty: give at least one view")]
     Empty,
-    /// More views than [`MAX_VIEWS`].
-    #[error("the view set has {count} views; at most {max} are allowed")]
-    TooMany {
-        /// Views given.
-        count: usize,
-        /// The limit.
-        max: usize,
-    },
-    /// Two views with one name (their frames could not be told apart).
-    #[error(
-        "two views are named '{name}' (views {first} and {second}): give each a unique `name`"
-    )]
-    DuplicateName {
-        /// The name.
-        name: String,
-        /// Index of the first view with it.
-        first: usize,
-        /// Index of the second.
-        second: usize,
-    },
-    /// A name that cannot be a file name (it names output files).
-    #[error(
-        "view {index} is named {name:?}: a view name must be non-empty, not `.` or `..`, and \
-         hold no `/`, `\\` or control characters"
-    )]
-    BadName {
-        /// Index of the view.
-        index: usize,
-        /// The name.
-        name: String,
-    },
     /// The calibration cannot be fitted to the input size.
     #[error("the calibration does not fit {width}×{height} frames")]
     Calibration {
@@ -82,7 +52,8 @@ pub enum ViewSetError {
         #[source]
         source: CalibError,
     },
-    /// A view could not be built.
+    /// The set breaks a rule of [`ViewConfig::validate`] (a duplicate or path-like name,
+    /// a size cap), or a view could not be built.
     #[error(transparent)]
     View(#[from] ViewError),
 }
@@ -137,18 +108,10 @@ pub struct ViewSet {
     options: ViewSetOptions,
 }
 
-fn name_ok(name: &str) -> bool {
-    !name.is_empty()
-        && name != "."
-        && name != ".."
-        && !name
-            .chars()
-            .any(|c| c == '/' || c == '\\' || c.is_control())
-}
-
 impl ViewSet {
     /// Build the views of `config` for `width × height` frames of a camera described by
-    /// `calibration` (scaled to the frame size by [`for_frame`]'s rule).
+    /// `calibration` (scaled to the frame size by [`for_frame`]'s rule). The set is first
+    /// checked by [`ViewConfig::validate`], as a parsed file is.
     pub fn build(
         calibration: &Calibration,
         config: &ViewConfig,
@@ -160,27 +123,10 @@ impl ViewSet {
         if specs.is_empty() {
             return Err(ViewSetError::Empty);
         }
-        if specs.len() > MAX_VIEWS {
-            return Err(ViewSetError::TooMany {
-                count: specs.len(),
-                max: MAX_VIEWS,
-            });
-        }
-        for (i, spec) in specs.iter().enumerate() {
-            if !name_ok(spec.name()) {
-                return Err(ViewSetError::BadName {
-                    index: i,
-                    name: spec.name().to_string(),
-                });
-            }
-            if let Some(first) = specs[..i].iter().position(|s| s.name() == spec.name()) {
-                return Err(ViewSetError::DuplicateName {
-                    name: spec.name().to_string(),
-                    first,
-                    second: i,
-                });
-            }
-        }
+        // The rules every view set obeys, however it was made (parse_config checks the
+        // same for files): names unique and usable as file names, sizes capped per view and
+        // in all, at most MAX_VIEWS views; checked before anything is allocated.
+        config.validate()?;
         let fitted =
             for_frame(calibration, width, height).map_err(|source| ViewSetError::Calibration {
                 width,
