@@ -96,16 +96,26 @@ fn magnification_panels(lenses: &[(String, &dyn RadialLens, bool)]) -> Vec<Panel
             x_label: H_AXIS.to_string(),
             x_range: (0.0, 1.0),
             y_label: y.to_string(),
-            series: lenses
-                .iter()
-                .enumerate()
-                .map(|(i, (label, lens, dashed))| Series {
-                    label: label.clone(),
-                    color: PALETTE[i % PALETTE.len()],
-                    dashed: *dashed,
-                    points: sample(|h| theta_of_h(*lens, h).and_then(|t| q(*lens, t))),
-                })
-                .collect(),
+            series: lens_series(lenses, |lens, h| {
+                theta_of_h(lens, h).and_then(|t| q(lens, t))
+            }),
+        })
+        .collect()
+}
+
+/// One series a lens, in palette order: `f(lens, h)` sampled over h ∈ [0, 1].
+fn lens_series(
+    lenses: &[(String, &dyn RadialLens, bool)],
+    f: impl Fn(&dyn RadialLens, f64) -> Option<f64>,
+) -> Vec<Series> {
+    lenses
+        .iter()
+        .enumerate()
+        .map(|(i, (label, lens, dashed))| Series {
+            label: label.clone(),
+            color: PALETTE[i % PALETTE.len()],
+            dashed: *dashed,
+            points: sample(|h| f(*lens, h)),
         })
         .collect()
 }
@@ -184,20 +194,11 @@ fn fig12() -> Result<(String, Vec<Panel>)> {
             false,
         ),
     ];
-    let series = lenses
-        .iter()
-        .enumerate()
-        .map(|(i, (label, lens, dashed))| Series {
-            label: label.clone(),
-            color: PALETTE[i % PALETTE.len()],
-            dashed: *dashed,
-            points: sample(|h| {
-                (h > 0.0)
-                    .then(|| delta_r(*lens, h, DELTA_R_SCALE).ok())
-                    .flatten()
-            }),
-        })
-        .collect();
+    let series = lens_series(&lenses, |lens, h| {
+        (h > 0.0)
+            .then(|| delta_r(lens, h, DELTA_R_SCALE).ok())
+            .flatten()
+    });
     Ok((
         format!(
             "Fig. 12(b): Δr = r(h) − r({DELTA_R_SCALE} h) ({})",
