@@ -454,6 +454,9 @@ impl PipelineBuilder {
 
         src.start()?;
         publisher.set_stream(stream.clone());
+        // Subscribers that were there before the start learn the stream now (then, if they
+        // asked for views that are not in the set, that too); later ones when they subscribe.
+        publisher.status(&Status::Streaming(stream.clone()));
         publisher.set_views(set.names().map(String::from).collect());
         let (tx, rx) = bounded::<Captured>(self.queue_depth);
         let format: CurrentFormat = Arc::new(Mutex::new(stream.format));
@@ -482,11 +485,10 @@ impl PipelineBuilder {
                 max_frames: self.max_frames,
                 lossless: self.lossless,
             };
-            let stream = stream.clone();
             std::thread::Builder::new()
                 .name("fovea-capture".into())
                 .spawn(move || {
-                    let r = catch_unwind(AssertUnwindSafe(|| ctx.run(src, stream)));
+                    let r = catch_unwind(AssertUnwindSafe(|| ctx.run(src)));
                     if let Err(p) = r {
                         // Reported before `ctx` (and with it the queue's sender) goes, so
                         // subscribers hear of it before `Stopped`.
@@ -796,10 +798,7 @@ impl CaptureCtx {
         shared
     }
 
-    fn run(&mut self, mut src: Box<dyn FrameSource>, stream: StreamInfo) {
-        // Subscribers that were there before the start learn the stream now; later ones get
-        // it when they subscribe.
-        self.publisher.status(&Status::Streaming(stream));
+    fn run(&mut self, mut src: Box<dyn FrameSource>) {
         let mut frames = 0u64;
         // Source counters of earlier connections, so reopening does not reset them.
         let (mut base_dropped, mut base_corrupt) = (0u64, 0u64);
