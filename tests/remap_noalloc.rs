@@ -148,6 +148,8 @@ impl Sink for Counting2 {
     }
     fn consume(&mut self, _item: SinkItem) -> Result<(), SinkError> {
         self.seen.fetch_add(1, Ordering::Relaxed);
+        // Slower than the frames come: its channel stays full (see the reader below).
+        std::thread::sleep(Duration::from_micros(200));
         Ok(())
     }
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
@@ -196,21 +198,20 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
         }));
     let sub = builder.subscribe(None, 4);
     let pipeline = builder.start().unwrap();
-    // The subscriber reads every view, slower than they come at times (a full channel drops
-    // its oldest), so every ring reaches its largest size during the warm-up.
+    // The subscriber and the sink read slower than the views come, so their channels stay
+    // full (each drops its oldest): the number of view frames held — the channels, the one
+    // each reader holds, the one being rendered — is at its largest all the time, and each
+    // view's ring reaches that size during the warm-up. (A ring grows only when readers
+    // hold more of a view than they ever did.)
     let got = Arc::new(AtomicU64::new(0));
     let quit = Arc::new(AtomicBool::new(false));
     let reader = {
         let (got, quit) = (got.clone(), quit.clone());
         std::thread::spawn(move || {
-            let mut k = 0u64;
             while !quit.load(Ordering::Relaxed) {
                 match sub.recv_timeout(Duration::from_millis(50)) {
                     Some(Event::Frame(v)) => {
-                        k += 1;
-                        if k % 3 == 0 {
-                            std::thread::sleep(Duration::from_micros(700));
-                        }
+                        std::thread::sleep(Duration::from_micros(200));
                         got.fetch_add(1, Ordering::Relaxed);
                         drop(v);
                     }

@@ -469,14 +469,30 @@ impl PipelineBuilder {
         };
         let capture = {
             let ring_slots = self.queue_depth + raw_depth + 4;
+            // Every frame slot and buffer the worst case can hold, made now: a frame can
+            // only be held by the queue, a raw sink's channel and their consumers, so no
+            // later peak makes the capture thread allocate.
+            let mut ring = ArcRing::new(ring_slots);
+            let held: Vec<_> = (0..ring_slots)
+                .map(|_| ring.take(|| Ok::<_, std::convert::Infallible>(empty_frame())))
+                .filter_map(Result::ok)
+                .collect();
+            for slot in held {
+                ring.put(slot);
+            }
+            let pool = FramePool::new(ring_slots + 4);
+            if let Some(len) = stream.format.frame_len() {
+                let bufs: Vec<_> = (0..ring_slots + 2).map(|_| pool.take(len)).collect();
+                drop(bufs);
+            }
             let mut ctx = CaptureCtx {
                 name,
                 factory,
                 tx,
                 oldest: rx.clone(),
                 raw: raw_feeds,
-                ring: ArcRing::new(ring_slots),
-                pool: FramePool::new(ring_slots + 4),
+                ring,
+                pool,
                 publisher: publisher.clone(),
                 counters: counters.clone(),
                 stop: stop.clone(),
