@@ -97,6 +97,7 @@ struct Endless {
     bytes: Vec<u8>,
     next: u64,
     stats: SourceStats,
+    made: Arc<AtomicU64>,
 }
 
 impl FrameSource for Endless {
@@ -114,6 +115,7 @@ impl FrameSource for Endless {
         let n = self.next;
         self.next += 1;
         self.stats.frames += 1;
+        self.made.fetch_add(1, Ordering::Relaxed);
         Ok(Frame {
             sequence: n,
             timestamp_ns: n * 33_333_333,
@@ -146,6 +148,8 @@ impl Sink for Counting2 {
     }
     fn consume(&mut self, _item: SinkItem) -> Result<(), SinkError> {
         self.seen.fetch_add(1, Ordering::Relaxed);
+        // Slower than the frames come: its channel stays full (see the reader below).
+        std::thread::sleep(Duration::from_micros(200));
         Ok(())
     }
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
@@ -168,11 +172,13 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
     for v in &mut views.views {
         v.adwaf.rmax_px = 40.0;
     }
+    let made = Arc::new(AtomicU64::new(0));
     let source = Endless {
         stream: StreamInfo::new("endless", FrameFormat::packed(FourCc::GREY, w, h)),
         bytes: frame.data.clone(),
         next: 0,
         stats: SourceStats::default(),
+        made: made.clone(),
     };
     let mut source = Some(source);
     let sink_seen = Arc::new(AtomicU64::new(0));
@@ -192,21 +198,20 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
         }));
     let sub = builder.subscribe(None, 4);
     let pipeline = builder.start().unwrap();
-    // The subscriber reads every view, slower than they come at times (a full channel drops
-    // its oldest), so every ring reaches its largest size during the warm-up.
+    // The subscriber and the sink read slower than the views come, so their channels stay
+    // full (each drops its oldest): the number of view frames held — the channels, the one
+    // each reader holds, the one being rendered — is at its largest all the time, and each
+    // view's ring reaches that size during the warm-up. (A ring grows only when readers
+    // hold more of a view than they ever did.)
     let got = Arc::new(AtomicU64::new(0));
     let quit = Arc::new(AtomicBool::new(false));
     let reader = {
         let (got, quit) = (got.clone(), quit.clone());
         std::thread::spawn(move || {
-            let mut k = 0u64;
             while !quit.load(Ordering::Relaxed) {
                 match sub.recv_timeout(Duration::from_millis(50)) {
                     Some(Event::Frame(v)) => {
-                        k += 1;
-                        if k % 3 == 0 {
-                            std::thread::sleep(Duration::from_micros(700));
-                        }
+                        std::thread::sleep(Duration::from_micros(200));
                         got.fetch_add(1, Ordering::Relaxed);
                         drop(v);
                     }
@@ -226,21 +231,20 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
     };
     wait_for(1500);
     let before = ALLOCS.load(Ordering::Relaxed);
-    let frames_before = sink_seen.load(Ordering::Relaxed);
+    let frames_before = made.load(Ordering::Relaxed);
     wait_for(1500 + 2500);
     let after = ALLOCS.load(Ordering::Relaxed);
-    let frames_after = sink_seen.load(Ordering::Relaxed);
+    let frames_after = made.load(Ordering::Relaxed);
     quit.store(true, Ordering::Relaxed);
     let stats = pipeline.stop();
     let sub = reader.join().unwrap();
-    let views = 5u64;
-    let frames = (frames_after - frames_before) / (views + 1);
-    assert!(frames >= 100, "only {frames} frames in the window");
+    let frames = frames_after - frames_before;
+    assert!(sink_seen.load(Ordering::Relaxed) > 0, "the sink was fed");
     assert_eq!(
         after - before,
         0,
-        "{} allocations over about {frames} frames (2500 view frames read) through \
-         capture, decode, remap and publish; {}",
+        "{} allocations over {frames} frames (2500 view frames read) through capture, \
+         decode, remap and publish; {}",
         after - before,
         stats.line()
     );

@@ -454,6 +454,9 @@ impl PipelineBuilder {
 
         src.start()?;
         publisher.set_stream(stream.clone());
+        // Subscribers that were there before the start learn the stream now (then, if they
+        // asked for views that are not in the set, that too); later ones when they subscribe.
+        publisher.status(&Status::Streaming(stream.clone()));
         publisher.set_views(set.names().map(String::from).collect());
         let (tx, rx) = bounded::<Captured>(self.queue_depth);
         let format: CurrentFormat = Arc::new(Mutex::new(stream.format));
@@ -466,14 +469,30 @@ impl PipelineBuilder {
         };
         let capture = {
             let ring_slots = self.queue_depth + raw_depth + 4;
+            // Every frame slot and buffer the worst case can hold, made now: a frame can
+            // only be held by the queue, a raw sink's channel and their consumers, so no
+            // later peak makes the capture thread allocate.
+            let mut ring = ArcRing::new(ring_slots);
+            let held: Vec<_> = (0..ring_slots)
+                .map(|_| ring.take(|| Ok::<_, std::convert::Infallible>(empty_frame())))
+                .filter_map(Result::ok)
+                .collect();
+            for slot in held {
+                ring.put(slot);
+            }
+            let pool = FramePool::new(ring_slots + 4);
+            if let Some(len) = stream.format.frame_len() {
+                let bufs: Vec<_> = (0..ring_slots + 2).map(|_| pool.take(len)).collect();
+                drop(bufs);
+            }
             let mut ctx = CaptureCtx {
                 name,
                 factory,
                 tx,
                 oldest: rx.clone(),
                 raw: raw_feeds,
-                ring: ArcRing::new(ring_slots),
-                pool: FramePool::new(ring_slots + 4),
+                ring,
+                pool,
                 publisher: publisher.clone(),
                 counters: counters.clone(),
                 stop: stop.clone(),
@@ -482,11 +501,10 @@ impl PipelineBuilder {
                 max_frames: self.max_frames,
                 lossless: self.lossless,
             };
-            let stream = stream.clone();
             std::thread::Builder::new()
                 .name("fovea-capture".into())
                 .spawn(move || {
-                    let r = catch_unwind(AssertUnwindSafe(|| ctx.run(src, stream)));
+                    let r = catch_unwind(AssertUnwindSafe(|| ctx.run(src)));
                     if let Err(p) = r {
                         // Reported before `ctx` (and with it the queue's sender) goes, so
                         // subscribers hear of it before `Stopped`.
@@ -796,10 +814,7 @@ impl CaptureCtx {
         shared
     }
 
-    fn run(&mut self, mut src: Box<dyn FrameSource>, stream: StreamInfo) {
-        // Subscribers that were there before the start learn the stream now; later ones get
-        // it when they subscribe.
-        self.publisher.status(&Status::Streaming(stream));
+    fn run(&mut self, mut src: Box<dyn FrameSource>) {
         let mut frames = 0u64;
         // Source counters of earlier connections, so reopening does not reset them.
         let (mut base_dropped, mut base_corrupt) = (0u64, 0u64);
