@@ -88,8 +88,12 @@ interp="${interp:-/lib64/ld-linux-x86-64.so.2}"
 mkdir -p "$root$(dirname "$interp")"
 [ -e "$root$interp" ] || cp -L "$interp" "$root$interp"
 
-# Data files `fovea run` reads (calibration), relative to the guest's working directory.
+# Data files `fovea run` reads (calibration): relative to the guest's working directory,
+# and installed beside the executable (/bin/fovea finds /share/fovea, as an installed
+# fovea finds <prefix>/share/fovea: no path is compiled into the binary).
 cp -r "$repo/calib" "$root/work/calib"
+mkdir -p "$root/share/fovea"
+cp -r "$repo/calib" "$root/share/fovea/calib"
 install -m 755 "$here/init" "$root/init"
 install -m 755 "$here/vivid-reload" "$root/bin/vivid-reload"
 echo "${FOVEA_VM_CHECKS:-}" > "$root/etc/fovea-checks"
