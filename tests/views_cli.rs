@@ -103,6 +103,42 @@ fn views_writes_every_view_and_rejects_bad_input() {
 
 use predicates::prelude::PredicateBooleanExt;
 
+/// A write that fails part-way (a full disk; here the file-size limit, with SIGXFSZ
+/// ignored, fails the write with EFBIG exactly where ENOSPC would) is an error, and leaves
+/// no truncated PNG under the real name, nor a temporary file (issue 16, minor item).
+#[test]
+fn a_png_write_that_fails_leaves_no_truncated_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let target = dir.path().join("target.png");
+    image::RgbImage::from_fn(512, 512, |x, y| {
+        image::Rgb([(x ^ y) as u8, (x * 7) as u8, (y * 3) as u8])
+    })
+    .save(&target)
+    .unwrap();
+    let out = dir.path().join("out.png");
+    let status = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "trap '' XFSZ; ulimit -f 8; exec '{}' lens-image --target '{}' --lens waf --rmax 400 --out '{}'",
+            assert_cmd::cargo::cargo_bin("fovea").display(),
+            target.display(),
+            out.display()
+        ))
+        .status()
+        .unwrap();
+    assert!(!status.success(), "a failed write must fail the command");
+    assert!(
+        !out.exists(),
+        "a truncated PNG was left under the real name"
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "target.png")
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
 #[test]
 fn lens_image_renders_every_lens() {
     let dir = tempfile::tempdir().unwrap();

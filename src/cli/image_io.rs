@@ -93,7 +93,22 @@ pub fn save_png(img: &Image, path: &Path) -> Result<()> {
     if img.data.len() != img.width * img.height * img.kind.channels() {
         bail!("internal: image buffer size does not match {w}×{h}");
     }
-    image::save_buffer(path, &img.data, w, h, color).map_err(|e| image_error("writing", path, e))
+    // Through a temporary name in the same directory, renamed at the end: a full disk (or
+    // any failed write) never leaves a truncated PNG under the real name.
+    let name = path
+        .file_name()
+        .map_or_else(|| "image".into(), |n| n.to_string_lossy().into_owned());
+    let part = path.with_file_name(format!(".{name}.{}.part", std::process::id()));
+    if let Err(e) =
+        image::save_buffer_with_format(&part, &img.data, w, h, color, image::ImageFormat::Png)
+    {
+        let _ = std::fs::remove_file(&part);
+        return Err(image_error("writing", path, e));
+    }
+    std::fs::rename(&part, path).with_context(|| {
+        let _ = std::fs::remove_file(&part);
+        format!("renaming the finished PNG onto {}", path.display())
+    })
 }
 
 #[cfg(test)]
