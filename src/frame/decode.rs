@@ -426,50 +426,60 @@ pub fn jpeg_size(jpeg: &[u8]) -> Option<(usize, usize)> {
     if jpeg.get(..2)? != [0xFF, 0xD8] {
         return None;
     }
-    let mut i = 2;
-    loop {
-        if *jpeg.get(i)? != 0xFF {
-            return None;
-        }
-        match *jpeg.get(i + 1)? {
-            0xFF => i += 1, // fill byte
-            0xDA | 0xD9 => return None,
-            0x01 | 0xD0..=0xD7 => i += 2,
-            // SOF0..SOF15 except DHT (C4), JPG (C8) and DAC (CC).
-            m @ 0xC0..=0xCF if !matches!(m, 0xC4 | 0xC8 | 0xCC) => {
-                // Length (2), precision (1), height (2), width (2).
+    jpeg_markers(jpeg)
+        .find_map(|(marker, i)| match marker {
+            0xDA | 0xD9 => Some(None),
+            // SOF0..SOF15 except DHT (C4), JPG (C8) and DAC (CC): length (2), precision
+            // (1), height (2), width (2).
+            m @ 0xC0..=0xCF if !matches!(m, 0xC4 | 0xC8 | 0xCC) => Some((|| {
                 let h = u16::from_be_bytes([*jpeg.get(i + 5)?, *jpeg.get(i + 6)?]);
                 let w = u16::from_be_bytes([*jpeg.get(i + 7)?, *jpeg.get(i + 8)?]);
-                return Some((usize::from(w), usize::from(h)));
-            }
-            _ => {
-                let len = u16::from_be_bytes([*jpeg.get(i + 2)?, *jpeg.get(i + 3)?]);
-                i += 2 + usize::from(len);
-            }
-        }
-    }
+                Some((usize::from(w), usize::from(h)))
+            })()),
+            _ => None,
+        })
+        .flatten()
 }
 
 /// The offset of the start-of-scan marker if no DHT segment precedes it (an MJPEG frame
 /// relying on the standard tables); `None` if tables are present or the headers are too
 /// malformed to tell (the JPEG decoder then reports the problem).
 fn sos_without_dht(jpeg: &[u8]) -> Option<usize> {
-    let mut i = 2;
-    loop {
-        if *jpeg.get(i)? != 0xFF {
+    jpeg_markers(jpeg)
+        .find_map(|(marker, i)| match marker {
+            0xC4 => Some(None),
+            0xDA => Some(Some(i)),
+            _ => None,
+        })
+        .flatten()
+}
+
+/// The header markers of a JPEG after its SOI, as (marker, offset of its 0xFF), up to and
+/// including SOS or EOI; ends early where the headers are malformed or cut. The one walk
+/// over segment lengths that both header look-ups use.
+fn jpeg_markers(jpeg: &[u8]) -> impl Iterator<Item = (u8, usize)> + '_ {
+    let mut next = Some(2usize);
+    std::iter::from_fn(move || loop {
+        let at = next.take()?;
+        if *jpeg.get(at)? != 0xFF {
             return None;
         }
-        match *jpeg.get(i + 1)? {
-            0xFF => i += 1, // fill byte
-            0xC4 => return None,
-            0xDA => return Some(i),
-            0x01 | 0xD0..=0xD7 => i += 2,
+        let marker = *jpeg.get(at + 1)?;
+        match marker {
+            0xFF => {
+                // A fill byte.
+                next = Some(at + 1);
+                continue;
+            }
+            0xDA | 0xD9 => {}
+            0x01 | 0xD0..=0xD7 => next = Some(at + 2),
             _ => {
-                let len = u16::from_be_bytes([*jpeg.get(i + 2)?, *jpeg.get(i + 3)?]);
-                i += 2 + usize::from(len);
+                let len = u16::from_be_bytes([*jpeg.get(at + 2)?, *jpeg.get(at + 3)?]);
+                next = Some(at + 2 + usize::from(len));
             }
         }
-    }
+        return Some((marker, at));
+    })
 }
 
 /// The standard Huffman tables of ITU-T T.81 Annex K.3 as one DHT segment: what MJPEG
