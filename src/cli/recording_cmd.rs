@@ -4,9 +4,7 @@ use super::{print_json, print_out, table};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use fovea::frame::{Decoder, FramePool, PixelFormat, PixelKind};
-use fovea::record::{
-    check_frame, damage_trial, safe_file_name, scan, ReadEnd, RecordingReader, MAX_FRAME_PIXELS,
-};
+use fovea::record::{damage_trial, safe_file_name, scan, ReadEnd, RecordingReader};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 
@@ -190,17 +188,8 @@ fn export(args: ExportArgs) -> Result<()> {
         } else {
             PixelKind::Rgb8
         };
-        // The header is checked against the data and the size limit before the output is
-        // sized by it (the reader checks too; this keeps the allocation's guard in sight).
-        if let Err(e) = check_frame(&f.format, f.bytes().len()) {
-            corrupt += 1;
-            tracing::warn!(
-                "{} frame {}: {e} (limit {MAX_FRAME_PIXELS} pixels)",
-                info.name,
-                f.sequence
-            );
-            continue;
-        }
+        // The reader hands out only frames whose header fits their data and the size limit
+        // (`record::check_frame`), so the output can be sized by the header.
         pixels.resize(out.len(f.format.width, f.format.height), 0);
         if let Err(e) = decoder.decode_into(&f.format, f.bytes(), out, &mut pixels) {
             corrupt += 1;
