@@ -30,6 +30,7 @@
 
 pub mod reference;
 pub mod ron_error;
+pub mod target;
 
 use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
@@ -38,6 +39,7 @@ pub use reference::{resolve_reference, FoundBy, ResolvedReference};
 use ron_error::{field_position, parse_error_position};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
+pub use target::{Chessboard, CornerIndex, DetectedCorner, Detection, TargetError};
 
 /// How far `r(θmax) = a0 θmax³ + a1 θmax² + a2 θmax` may be from 1 (the normalisation of
 /// `a`, MODEL.md): 1e-3 admits coefficients rounded to four decimals, and is 0.5 px at
