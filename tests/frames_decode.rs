@@ -469,3 +469,47 @@ fn oversized_images_are_refused_before_anything_is_allocated() {
     assert_eq!(jpeg_size(&[0xFF, 0xD8, 0xFF]), None);
     assert_eq!(jpeg_size(b"not a jpeg"), None);
 }
+
+/// `as_packed` hands out a frame's own bytes exactly when decoding would copy them
+/// unchanged: same bytes as `decode_into`, and never for padded rows, a conversion, a
+/// compressed frame or a short buffer.
+#[test]
+fn as_packed_is_decoding_without_the_copy() {
+    use fovea::frame::decode::as_packed;
+    let (w, h) = (16u32, 6u32);
+    let rgb = test_pattern(w, h, 3);
+    let mut identities = 0;
+    for pixel in PixelFormat::ALL {
+        let (format, bytes) = encode_rgb8(&rgb, w, h, pixel.fourcc()).unwrap();
+        for out in [PixelKind::Gray8, PixelKind::Rgb8] {
+            let decoded = decode(&format, &bytes, out).unwrap();
+            match as_packed(&format, &bytes, out) {
+                Some(view) => {
+                    identities += 1;
+                    assert_eq!(view, &decoded[..], "{pixel} as {out:?}");
+                    // Padded rows must be decoded (the views read packed rows).
+                    let padded = FrameFormat {
+                        stride: format.stride + 4,
+                        ..format
+                    };
+                    let long = vec![0u8; bytes.len() * 2];
+                    assert!(as_packed(&padded, &long, out).is_none(), "{pixel} padded");
+                    // A short buffer is left to decoding, which says why.
+                    assert!(
+                        as_packed(&format, &bytes[..bytes.len() / 2], out).is_none(),
+                        "{pixel} short"
+                    );
+                }
+                None => {
+                    let same = matches!(
+                        (pixel, out),
+                        (PixelFormat::Grey | PixelFormat::Nv12, PixelKind::Gray8)
+                            | (PixelFormat::Rgb24, PixelKind::Rgb8)
+                    );
+                    assert!(!same, "{pixel} as {out:?} should be passed through");
+                }
+            }
+        }
+    }
+    assert_eq!(identities, 3, "GREY and NV12 as Gray8, RGB24 as Rgb8");
+}

@@ -62,11 +62,18 @@ struct Paced {
     latency_ms_p50: f64,
     latency_ms_p99: f64,
     latency_ms_max: f64,
+    /// Where the latency went (medians of each part), ms.
+    latency_parts_ms_p50: Option<fovea::pipeline::LatencyPartsMs>,
     /// Each default view's single-threaded kernel time on one frame (median of 15), ms.
     kernel_ms: Vec<(String, f64)>,
     kernels_sum_ms: f64,
     /// p50 latency over Σ kernels (target ≤ 1.25).
     p50_over_kernels: f64,
+    /// Σ kernels when each round of them starts after a frame interval's sleep (as in
+    /// the paced pipeline: caches cooled), medians, ms.
+    kernels_cold_sum_ms: f64,
+    /// p50 latency over that.
+    p50_over_cold_kernels: f64,
     reload: Reload,
 }
 
@@ -125,7 +132,14 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Each view's kernel on the recording's first frame, single-threaded: (name, median ms).
-fn kernel_times(input: &Path, calib: &Calibration) -> Result<Vec<(String, f64)>> {
+/// With `gap`, every round of the views starts after sleeping that long (as the paced
+/// pipeline does between frames: caches cooled by the wait); without, back to back
+/// (warm).
+fn kernel_times(
+    input: &Path,
+    calib: &Calibration,
+    gap: Option<Duration>,
+) -> Result<Vec<(String, f64)>> {
     let mut reader = RecordingReader::open(input)?;
     let pool = FramePool::new(2);
     let frame = reader
@@ -143,26 +157,34 @@ fn kernel_times(input: &Path, calib: &Calibration) -> Result<Vec<(String, f64)>>
         ViewSetOptions::default(),
     )?;
     let src = ImageRef::packed(&decoded, w as usize, h as usize, PixelKind::Gray8)?;
-    let mut out = Vec::new();
+    let mut images = Vec::new();
     for view in set.views() {
         let (vw, vh) = view.size();
         let mut img = Image::new(vw, vh, PixelKind::Gray8)?;
         view.plan().run(&src, &mut img.as_mut())?; // warm the caches
-        let mut times: Vec<f64> = (0..15)
-            .map(|_| {
-                let t = Instant::now();
-                let r = view.plan().run(&src, &mut img.as_mut());
-                let ms = t.elapsed().as_secs_f64() * 1e3;
-                if r.is_err() {
-                    f64::NAN
-                } else {
-                    ms
-                }
-            })
-            .collect();
-        out.push((view.name().to_string(), median(&mut times)));
+        images.push(img);
     }
-    Ok(out)
+    let mut times = vec![Vec::new(); images.len()];
+    for _ in 0..15 {
+        if let Some(gap) = gap {
+            std::thread::sleep(gap);
+        }
+        for ((view, img), t) in set.views().iter().zip(&mut images).zip(&mut times) {
+            let start = Instant::now();
+            let r = view.plan().run(&src, &mut img.as_mut());
+            t.push(if r.is_err() {
+                f64::NAN
+            } else {
+                start.elapsed().as_secs_f64() * 1e3
+            });
+        }
+    }
+    Ok(set
+        .views()
+        .iter()
+        .zip(&mut times)
+        .map(|(v, t)| (v.name().to_string(), median(t)))
+        .collect())
 }
 
 fn paced_options(fps: f64) -> OpenOptions {
@@ -176,8 +198,10 @@ fn paced_options(fps: f64) -> OpenOptions {
 fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result<Paced> {
     let fps = 30.0;
     let interval_ms = 1e3 / fps;
-    let kernel_ms = kernel_times(input, calib)?;
+    let kernel_ms = kernel_times(input, calib, None)?;
     let kernels_sum_ms: f64 = kernel_ms.iter().map(|k| k.1).sum();
+    let cold_ms = kernel_times(input, calib, Some(Duration::from_secs_f64(1.0 / fps)))?;
+    let kernels_cold_sum_ms: f64 = cold_ms.iter().map(|k| k.1).sum();
 
     let pipeline = Pipeline::builder()
         .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
@@ -274,9 +298,12 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
         latency_ms_p50: p50,
         latency_ms_p99: ms(steady.latency_ms_p99),
         latency_ms_max: ms(steady.latency_ms_max),
+        latency_parts_ms_p50: steady.latency_parts_ms_p50,
         kernel_ms,
         kernels_sum_ms,
         p50_over_kernels: p50 / kernels_sum_ms,
+        kernels_cold_sum_ms,
+        p50_over_cold_kernels: p50 / kernels_cold_sum_ms,
         reload: Reload {
             reconfigurations: reload_stats.reconfigurations,
             reconfigure_ms_max: windows.iter().map(|w| w.2 * 1e3).fold(0.0, f64::max),
@@ -527,6 +554,16 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         p.p50_over_kernels,
         p.latency_ms_p99,
     ));
+    text.push_str(&format!(
+        "the same kernels started a frame interval apart (caches cooled, as paced): sum {:.3} ms; p50 / that: {:.3}\n",
+        p.kernels_cold_sum_ms, p.p50_over_cold_kernels
+    ));
+    if let Some(parts) = &p.latency_parts_ms_p50 {
+        text.push_str(&format!(
+            "where the latency went (medians), ms: queue {:.3}, decode {:.3}, render + publish {:.3}\n",
+            parts.queue, parts.decode, parts.render
+        ));
+    }
     let r = &p.reload;
     text.push_str(&format!(
         "reload: {} reconfigurations (each up to {:.0} ms on the calling thread) over {} frames ({} dropped): \

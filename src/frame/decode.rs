@@ -162,6 +162,25 @@ pub fn decode_into(
     Decoder::new().decode_into(format, src, out, dst)
 }
 
+/// The frame's bytes as `out` pixels, unconverted, when they already are `out` pixels in
+/// tightly packed rows: GREY or NV12's luma plane as Gray8, RGB24 as Rgb8, with no row
+/// padding. That is exactly what [`decode_into`] would copy, so a caller may render from
+/// the frame's own buffer instead (the pipeline does: no copy per frame). `None` when the
+/// frame must be decoded, or is too short for its format (decoding then says why).
+pub fn as_packed<'a>(format: &FrameFormat, src: &'a [u8], out: PixelKind) -> Option<&'a [u8]> {
+    let pixel = format.fourcc.pixel_format()?;
+    let same = matches!(
+        (pixel, out),
+        (PixelFormat::Grey | PixelFormat::Nv12, PixelKind::Gray8)
+            | (PixelFormat::Rgb24, PixelKind::Rgb8)
+    );
+    let row = (format.width as usize).checked_mul(out.channels())?;
+    if !same || format.stride as usize != row {
+        return None;
+    }
+    src.get(..row.checked_mul(format.height as usize)?)
+}
+
 fn decode_with(
     format: &FrameFormat,
     src: &[u8],

@@ -74,7 +74,7 @@ pub use publisher::{SubscriberStats, Subscription};
 pub use sink::{
     RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, SinkStats, ViewFilter,
 };
-pub use stats::{RunFailed, Stats};
+pub use stats::{LatencyPartsMs, RunFailed, Stats};
 pub use viewset::{BuiltView, ViewSet, ViewSetError, ViewSetOptions, ViewsChange, MAX_VIEWS};
 
 use crate::calib::{CalibError, Calibration};

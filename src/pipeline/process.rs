@@ -14,12 +14,12 @@
 use super::publisher::{lock, Publisher};
 use super::ring::ArcRing;
 use super::sink::chain;
-use super::stats::Counters;
+use super::stats::{Counters, LatencyParts};
 use super::viewset::{ViewSet, ViewsChange};
 use super::{Captured, Status, ViewFrame};
-use crate::frame::decode::Decoder;
+use crate::frame::decode::{as_packed, Decoder};
 use crate::frame::{Frame, FrameFormat};
-use crate::remap::{Image, ImageRef, RemapError};
+use crate::remap::{Image, ImageRef, PixelKind, RemapError};
 use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Mutex};
@@ -42,8 +42,26 @@ pub(crate) type CurrentFormat = Arc<Mutex<FrameFormat>>;
 struct Job {
     set: Arc<ViewSet>,
     index: usize,
-    src: Arc<Vec<u8>>,
+    src: Input,
     slot: Arc<ViewFrame>,
+}
+
+/// What the views of a frame are rendered from: the decoded buffer, or the captured
+/// frame itself when its pixels already are the views' input (GREY as Gray8, RGB24 as
+/// Rgb8, packed rows: no copy per frame).
+#[derive(Clone)]
+enum Input {
+    Decoded(Arc<Vec<u8>>),
+    Frame(Arc<Frame>, PixelKind),
+}
+
+impl Input {
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Input::Decoded(v) => v,
+            Input::Frame(f, kind) => as_packed(&f.format, f.bytes(), *kind).unwrap_or(&[]),
+        }
+    }
 }
 
 enum JobError {
@@ -80,7 +98,7 @@ fn run_job(job: Job) -> Done {
         None => Err(JobError::Shared),
         Some(out) => {
             let layout = set.layout();
-            match ImageRef::packed(&src, layout.width, layout.height, layout.kind) {
+            match ImageRef::packed(src.bytes(), layout.width, layout.height, layout.kind) {
                 Err(e) => Err(JobError::Remap(e)),
                 Ok(img) => match set.views().get(index) {
                     None => Err(JobError::Shared),
@@ -240,31 +258,38 @@ impl ProcessCtx {
         done_rx: &Receiver<Done>,
     ) {
         let Captured { frame, at } = captured;
+        let taken = at.elapsed();
         if !self.fit(state, &frame.format) {
             self.count(|c| c.dropped_remap += 1);
             return;
         }
         let layout = state.set.layout();
         let output = layout.kind;
-        let need = output.len(frame.format.width, frame.format.height);
-        if Arc::get_mut(&mut state.decoded).is_none() {
-            // A job still holds it (only if a worker died mid-job): start a new buffer.
-            state.decoded = Arc::new(Vec::new());
-        }
-        let Some(decoded) = Arc::get_mut(&mut state.decoded) else {
-            return;
+        let input = if as_packed(&frame.format, frame.bytes(), output).is_some() {
+            Input::Frame(frame.clone(), output)
+        } else {
+            let need = output.len(frame.format.width, frame.format.height);
+            if Arc::get_mut(&mut state.decoded).is_none() {
+                // A job still holds it (only if a worker died mid-job): start a new buffer.
+                state.decoded = Arc::new(Vec::new());
+            }
+            let Some(decoded) = Arc::get_mut(&mut state.decoded) else {
+                return;
+            };
+            if decoded.len() != need {
+                decoded.resize(need, 0);
+            }
+            if let Err(e) = state
+                .decoder
+                .decode_into(&frame.format, frame.bytes(), output, decoded)
+            {
+                tracing::debug!("frame {}: {e}", frame.sequence);
+                self.count(|c| c.dropped_decode += 1);
+                return;
+            }
+            Input::Decoded(state.decoded.clone())
         };
-        if decoded.len() != need {
-            decoded.resize(need, 0);
-        }
-        if let Err(e) = state
-            .decoder
-            .decode_into(&frame.format, frame.bytes(), output, decoded)
-        {
-            tracing::debug!("frame {}: {e}", frame.sequence);
-            self.count(|c| c.dropped_decode += 1);
-            return;
-        }
+        let decoded_at = at.elapsed();
         // Hand out every view, costliest first.
         let mut pending = 0usize;
         let mut ok = 0usize;
@@ -297,7 +322,7 @@ impl ProcessCtx {
             let job = Job {
                 set: set.clone(),
                 index: i,
-                src: state.decoded.clone(),
+                src: input.clone(),
                 slot,
             };
             match jobs_tx.try_send(job) {
@@ -337,6 +362,11 @@ impl ProcessCtx {
             c.views_out += ok as u64;
             c.views_failed += (total - ok) as u64;
             c.latency(latency);
+            c.latency_parts(LatencyParts {
+                queue_ns: taken.as_nanos() as u64,
+                decode_ns: decoded_at.saturating_sub(taken).as_nanos() as u64,
+                render_ns: latency.saturating_sub(decoded_at.as_nanos() as u64),
+            });
         });
     }
 
@@ -440,7 +470,7 @@ mod tests {
             last_failure: None,
         };
         // An input the plan was not built for: the kernel refuses it.
-        let short = Arc::new(vec![0u8; 100]);
+        let short = Input::Decoded(Arc::new(vec![0u8; 100]));
         let (w, h) = set.views()[0].size();
         let slot = Arc::new(ViewFrame {
             sequence: 7,

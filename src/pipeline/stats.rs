@@ -29,6 +29,8 @@ pub(crate) struct Counters {
     pub source_dropped: u64,
     pub source_corrupt: u64,
     latencies_ns: VecDeque<u64>,
+    /// Per frame, where its latency went (same window).
+    parts_ns: VecDeque<[u64; 3]>,
     /// (time, frames_in, frames_out) at the last rate sample.
     last: (Instant, u64, u64),
     rates: (f64, f64),
@@ -54,6 +56,7 @@ impl Counters {
             source_dropped: 0,
             source_corrupt: 0,
             latencies_ns: VecDeque::with_capacity(LATENCY_WINDOW),
+            parts_ns: VecDeque::with_capacity(LATENCY_WINDOW),
             last: (now, 0, 0),
             rates: (0.0, 0.0),
         }
@@ -64,6 +67,16 @@ impl Counters {
             self.latencies_ns.pop_front();
         }
         self.latencies_ns.push_back(ns);
+    }
+
+    /// Where one frame's latency went: waiting for the processing thread, decoding,
+    /// rendering and publishing its views (ns each).
+    pub(crate) fn latency_parts(&mut self, parts: LatencyParts) {
+        if self.parts_ns.len() == LATENCY_WINDOW {
+            self.parts_ns.pop_front();
+        }
+        self.parts_ns
+            .push_back([parts.queue_ns, parts.decode_ns, parts.render_ns]);
     }
 
     pub(crate) fn snapshot(
@@ -83,13 +96,17 @@ impl Counters {
         }
         let mut sorted: Vec<u64> = self.latencies_ns.iter().copied().collect();
         sorted.sort_unstable();
-        let pct = |p: f64| -> Option<f64> {
-            if sorted.is_empty() {
-                return None;
-            }
-            let i = ((sorted.len() - 1) as f64 * p).round() as usize;
-            Some(sorted[i] as f64 / 1e6)
+        let pct = |p: f64| percentile_ms(&sorted, p);
+        let part = |k: usize| {
+            let mut v: Vec<u64> = self.parts_ns.iter().map(|p| p[k]).collect();
+            v.sort_unstable();
+            percentile_ms(&v, 0.5)
         };
+        let latency_parts_ms_p50 = (!self.parts_ns.is_empty()).then(|| LatencyPartsMs {
+            queue: part(0).unwrap_or(0.0),
+            decode: part(1).unwrap_or(0.0),
+            render: part(2).unwrap_or(0.0),
+        });
         let uptime_s = now.duration_since(self.started).as_secs_f64();
         // Before the first half-second window closes, the average so far.
         if self.rates == (0.0, 0.0) && uptime_s > 0.0 {
@@ -108,6 +125,7 @@ impl Counters {
             latency_ms_p50: pct(0.5),
             latency_ms_p99: pct(0.99),
             latency_ms_max: sorted.last().map(|&v| v as f64 / 1e6),
+            latency_parts_ms_p50,
             dropped_queue: self.dropped_queue,
             dropped_decode: self.dropped_decode,
             dropped_remap: self.dropped_remap,
@@ -123,6 +141,37 @@ impl Counters {
             failures: self.failures.clone(),
         }
     }
+}
+
+/// The `p`-quantile of sorted nanoseconds, in ms; `None` if there are none.
+fn percentile_ms(sorted: &[u64], p: f64) -> Option<f64> {
+    let last = sorted.len().checked_sub(1)?;
+    let i = (last as f64 * p).round() as usize;
+    sorted.get(i).map(|&v| v as f64 / 1e6)
+}
+
+/// Where one frame's capture-to-publish latency went, ns.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct LatencyParts {
+    /// From capture to the processing thread taking the frame.
+    pub queue_ns: u64,
+    /// Decoding (or copying) it into the views' input format.
+    pub decode_ns: u64,
+    /// From handing out its views to the last one published.
+    pub render_ns: u64,
+}
+
+/// The medians of where recent frames' latency went, ms: each part's own median (so
+/// they need not add up to the latency's median).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct LatencyPartsMs {
+    /// Capture to the processing thread taking the frame (queueing, a wake-up).
+    pub queue: f64,
+    /// Decoding or copying the frame into the views' input format.
+    pub decode: f64,
+    /// Handing out the views to the last one published (render on the workers and the
+    /// processing thread, publish).
+    pub render: f64,
 }
 
 /// What the pipeline has done, readable at any time.
@@ -146,6 +195,8 @@ pub struct Stats {
     pub latency_ms_p99: Option<f64>,
     /// Largest recent latency, ms.
     pub latency_ms_max: Option<f64>,
+    /// Where recent frames' latency went (medians of each part), ms.
+    pub latency_parts_ms_p50: Option<LatencyPartsMs>,
     /// Frames dropped because processing fell behind (the oldest waiting frame goes).
     pub dropped_queue: u64,
     /// Frames that could not be decoded (corrupt, short), skipped.
