@@ -146,6 +146,25 @@ fn small_views() -> ViewConfig {
     cfg
 }
 
+/// A pipeline of `FakeSource::new(frames)` (adjusted by `adjust`, again at each reopen)
+/// with the bundled calibration and the small views.
+fn fake_pipeline(
+    frames: u64,
+    adjust: impl Fn(&mut FakeSource) + Send + 'static,
+) -> fovea::pipeline::PipelineBuilder {
+    Pipeline::builder()
+        .source_factory(
+            "fake",
+            factory_of(move || {
+                let mut s = FakeSource::new(frames);
+                adjust(&mut s);
+                Ok(Box::new(s))
+            }),
+        )
+        .calibration(calibration())
+        .views(small_views())
+}
+
 #[test]
 fn a_slow_subscriber_does_not_slow_a_fast_one() {
     let n = 40;
@@ -246,18 +265,7 @@ fn a_source_that_disconnects_and_comes_back_resumes_publishing() {
 
 #[test]
 fn a_corrupt_frame_is_skipped_and_counted() {
-    let builder = Pipeline::builder()
-        .source_factory(
-            "fake",
-            factory_of(|| {
-                let mut s = FakeSource::new(12);
-                s.short = Some(5);
-                Ok(Box::new(s))
-            }),
-        )
-        .calibration(calibration())
-        .views(small_views())
-        .lossless(true);
+    let builder = fake_pipeline(12, |s| s.short = Some(5)).lossless(true);
     let sub = builder.subscribe(Some(&["whole"]), 64);
     let pipeline = builder.start().unwrap();
     let (frames, _) = drain(&sub, Duration::ZERO);
@@ -282,17 +290,7 @@ fn fovea_threads() -> Vec<String> {
 
 #[test]
 fn stop_in_the_middle_returns_promptly_and_joins_every_thread() {
-    let builder = Pipeline::builder()
-        .source_factory(
-            "fake",
-            factory_of(|| {
-                let mut s = FakeSource::new(u64::MAX);
-                s.delay = Duration::from_millis(2);
-                Ok(Box::new(s))
-            }),
-        )
-        .calibration(calibration())
-        .views(small_views())
+    let builder = fake_pipeline(u64::MAX, |s| s.delay = Duration::from_millis(2))
         .record(std::env::temp_dir().join(format!("fovea-stop-{}.mcap", std::process::id())));
     // On the builder: it sees every view frame, so the count below is exact.
     let sub = builder.subscribe(None, 8);
@@ -402,17 +400,7 @@ fn replay_end_to_end_gives_exactly_what_fovea_views_gives() {
 
 #[test]
 fn a_late_subscriber_is_told_the_stream_first() {
-    let pipeline = Pipeline::builder()
-        .source_factory(
-            "fake",
-            factory_of(|| {
-                let mut s = FakeSource::new(u64::MAX);
-                s.delay = Duration::from_millis(5);
-                Ok(Box::new(s))
-            }),
-        )
-        .calibration(calibration())
-        .views(small_views())
+    let pipeline = fake_pipeline(u64::MAX, |s| s.delay = Duration::from_millis(5))
         .start()
         .unwrap();
     std::thread::sleep(Duration::from_millis(50));
@@ -536,17 +524,7 @@ fn a_reload_loses_no_frame_and_tells_every_subscriber() {
 
 #[test]
 fn an_invalid_reconfiguration_is_rejected_and_the_old_views_keep_running() {
-    let builder = Pipeline::builder()
-        .source_factory(
-            "fake",
-            factory_of(|| {
-                let mut s = FakeSource::new(u64::MAX);
-                s.delay = Duration::from_millis(2);
-                Ok(Box::new(s))
-            }),
-        )
-        .calibration(calibration())
-        .views(small_views());
+    let builder = fake_pipeline(u64::MAX, |s| s.delay = Duration::from_millis(2));
     let sub = builder.subscribe(Some(&["polar"]), 64);
     let pipeline = builder.start().unwrap();
     let mut dup = small_views();
@@ -737,18 +715,7 @@ fn a_failing_sink_is_reported_once_and_fails_the_run_but_not_the_others() {
 #[test]
 fn a_panicking_thread_fails_the_run() {
     // The capture thread (a source with a bug).
-    let builder = Pipeline::builder()
-        .source_factory(
-            "fake",
-            factory_of(|| {
-                let mut s = FakeSource::new(u64::MAX);
-                s.panic_at = Some(4);
-                Ok(Box::new(s))
-            }),
-        )
-        .calibration(calibration())
-        .views(small_views())
-        .lossless(true);
+    let builder = fake_pipeline(u64::MAX, |s| s.panic_at = Some(4)).lossless(true);
     let sub = builder.subscribe(Some(&["whole"]), 64);
     let pipeline = builder.start().unwrap();
     let (frames, statuses) = drain(&sub, Duration::ZERO);

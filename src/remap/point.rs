@@ -235,12 +235,35 @@ impl FixedPlan {
         (self.out_width, self.out_height)
     }
 
-    /// Quantise `lut` to `frac_bits` (1..=10) fraction bits for frames of layout `input`.
+    /// Quantise `lut` to `frac_bits` (1..=10) fraction bits for frames of layout `input`;
+    /// the walk over the output is the one a cache model finds cheapest for this gather.
     pub fn new(
         lut: &Lut,
         input: InputLayout,
         frac_bits: u32,
         fill: [u8; 3],
+    ) -> Result<Self, RemapError> {
+        Self::build(lut, input, frac_bits, fill, None)
+    }
+
+    /// As [`FixedPlan::new`] with the walk given (to measure one against another; the
+    /// output is the same bit for bit whatever the walk).
+    pub fn with_walk(
+        lut: &Lut,
+        input: InputLayout,
+        frac_bits: u32,
+        fill: [u8; 3],
+        walk: Walk,
+    ) -> Result<Self, RemapError> {
+        Self::build(lut, input, frac_bits, fill, Some(walk))
+    }
+
+    fn build(
+        lut: &Lut,
+        input: InputLayout,
+        frac_bits: u32,
+        fill: [u8; 3],
+        walk: Option<Walk>,
     ) -> Result<Self, RemapError> {
         input.check()?;
         if !(1..=10).contains(&frac_bits) {
@@ -302,7 +325,7 @@ impl FixedPlan {
         }
         let max_off = offs.iter().copied().max().unwrap_or(0) as usize;
         let (out_width, out_height) = (lut.out_width(), lut.out_height());
-        let walk = Walk::choose(&offs, input, out_width, out_height);
+        let walk = walk.unwrap_or_else(|| Walk::choose(&offs, input, out_width, out_height));
         let segments = walk.segments(out_width, out_height);
         if !segments.is_empty() {
             offs = permuted(&offs, &segments)?;
@@ -527,7 +550,7 @@ impl CacheModel {
 
 impl Walk {
     /// The candidates tried, row-major first.
-    const CANDIDATES: [Walk; 4] = [
+    pub const CANDIDATES: [Walk; 4] = [
         Walk::Rows,
         Walk::Tiles {
             width: 64,
