@@ -1,21 +1,13 @@
 //! The `fovea model …` and `fovea paper` command-line contract: other tools parse this
 //! output, so its shape is tested, not only its exit code.
 
-use assert_cmd::Command;
+mod common;
+use common::*;
+
 use serde_json::Value;
 
-fn fovea() -> Command {
-    Command::cargo_bin("fovea").unwrap()
-}
-
 fn json(args: &[&str]) -> Value {
-    let out = fovea()
-        .args(args)
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
+    let out = fovea().args(args).ok_stdout();
     serde_json::from_slice(&out).unwrap_or_else(|e| panic!("{args:?}: not JSON: {e}"))
 }
 
@@ -67,11 +59,7 @@ fn curve_json_has_the_documented_shape() {
 fn curve_table_is_aligned_text() {
     let out = fovea()
         .args(["model", "curve", "--lens", "phc", "--samples", "3"])
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
+        .ok_stdout();
     let text = String::from_utf8(out).unwrap();
     let lines: Vec<&str> = text.lines().skip(1).collect();
     assert_eq!(lines.len(), 4, "{text}");
@@ -237,13 +225,7 @@ fn paper_json_lists_four_comparisons_with_both_sides() {
         assert!(!c["ours"].as_array().unwrap().is_empty());
         assert!(c["explanation"].as_str().unwrap().len() > 40);
     }
-    let text = fovea()
-        .arg("paper")
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
+    let text = fovea().arg("paper").ok_stdout();
     let text = String::from_utf8(text).unwrap();
     assert!(text.contains("13.5") && text.contains("why:"));
 }

@@ -1,13 +1,12 @@
 //! The `fovea` binary at run time: bundled data found wherever the binary is (no path
 //! compiled in), each cause of an error printed once, and stdout closed or full.
 
+mod common;
+use common::*;
+
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
 
 /// A copy of the binary in `dir/bin/fovea`, as if installed or copied to a robot.
 fn copied_binary(dir: &Path) -> PathBuf {

@@ -15,6 +15,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+use common::*;
+
 use fovea::frame::{Decoder, FrameFormat, FramePool, PixelFormat, PixelKind};
 use fovea::record::RecordingReader;
 use rand::{Rng, RngCore, SeedableRng};
@@ -123,10 +126,6 @@ fn run_cases(target: &str, n: u64, mut case: impl FnMut(&mut ChaCha8Rng) -> Stri
         }
     }
     eprintln!("{target}: {n} cases, seed {seed}");
-}
-
-fn repo(p: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(p)
 }
 
 fn scratch(name: &str) -> PathBuf {

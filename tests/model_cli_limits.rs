@@ -1,16 +1,11 @@
 //! Issue 16 in the model and simulator commands: limits checked before allocating, and
 //! messages that say what is wrong without contradicting themselves or dumping internals.
 
-use assert_cmd::Command;
+mod common;
+use common::*;
 
 fn failure(args: &[&str]) -> String {
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
-        .args(args)
-        .assert()
-        .failure()
-        .get_output()
-        .clone();
+    let out = fovea().args(args).assert().failure().get_output().clone();
     assert!(
         !String::from_utf8_lossy(&out.stderr).contains("panicked"),
         "{args:?} panicked"

@@ -4,7 +4,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use assert_cmd::Command;
+mod common;
+use common::*;
+
 use fovea::calib::Calibration;
 use fovea::frame::{FourCc, Frame, FrameFormat, FramePool, PooledBuf};
 use fovea::pipeline::{
@@ -20,10 +22,6 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
 
 fn calibration() -> Calibration {
     Calibration::load(&repo("calib/example-waf.ron")).unwrap()
@@ -339,7 +337,7 @@ fn replay_end_to_end_gives_exactly_what_fovea_views_gives() {
     let dir = std::env::temp_dir().join(format!("fovea-e2e-{}", std::process::id()));
     let rec = repo("recordings/sim-waf-checkerboard-640x480.mcap");
     let calib = repo("calib/example-waf.ron");
-    let fovea = || Command::cargo_bin("fovea").unwrap();
+    let fovea = || fovea();
     fovea()
         .args([
             "run", "--pace", "fast", "--frames", "3", "--interp", "fixed", "--calib",

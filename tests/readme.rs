@@ -1,6 +1,7 @@
 //! The README quotes `fovea paper`: the quote must be what the command prints now.
 
-use assert_cmd::Command;
+mod common;
+use common::*;
 
 #[test]
 fn readme_quotes_the_current_paper_figures() {
@@ -14,14 +15,7 @@ fn readme_quotes_the_current_paper_figures() {
         .trim_start_matches("```text")
         .trim_end_matches("```")
         .trim();
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
-        .arg("paper")
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
+    let out = fovea().arg("paper").ok_stdout();
     let printed = String::from_utf8(out).unwrap();
     assert_eq!(
         quoted,

@@ -3,7 +3,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use assert_cmd::Command;
+mod common;
+use common::*;
+
 use fovea::frame::{Decoder, FramePool, PixelKind};
 use fovea::record::{ReadEnd, RecordingReader};
 use fovea::source::replay::{ReplayOptions, ReplaySource};
@@ -24,10 +26,6 @@ fn out_dir(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-fn fovea() -> Command {
-    Command::cargo_bin("fovea").unwrap()
 }
 
 #[test]

@@ -3,6 +3,9 @@
 //! it and the places looked when it is missing; `--calib` over both. And `ViewSet::build`
 //! checks a view set made in code as `parse_config` checks a file.
 
+mod common;
+use common::*;
+
 use assert_cmd::Command;
 use fovea::calib::Calibration;
 use fovea::pipeline::{ViewSet, ViewSetError, ViewSetOptions};
@@ -10,12 +13,8 @@ use fovea::view::{ViewConfig, ViewError, ViewKind, ViewSpec};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
-
-fn fovea() -> Command {
-    let mut cmd = Command::cargo_bin("fovea").unwrap();
+fn fovea_in_tree() -> Command {
+    let mut cmd = common::fovea();
     // Bundled names resolve from the source tree whatever the current directory.
     cmd.env("FOVEA_DATA_DIR", repo(""));
     cmd
@@ -25,7 +24,7 @@ fn fovea() -> Command {
 /// naming the calibration `reference`.
 fn recording_naming(dir: &Path, reference: &str) -> PathBuf {
     let out = dir.join("cam.mcap");
-    fovea()
+    fovea_in_tree()
         .args(["record", "--frames", "2", "--calibration", reference])
         .arg("--source")
         .arg(format!(
@@ -53,7 +52,7 @@ const OFF_CENTRE: &str = "Calibration(
 /// `fovea run` on `recording` for 1 frame with `extra` flags, views written to `out`:
 /// (success, stderr).
 fn run(recording: &Path, out: &Path, extra: &[&str]) -> (bool, String) {
-    let output = fovea()
+    let output = fovea_in_tree()
         .current_dir(std::env::temp_dir())
         .args(["run", "--pace", "fast", "--frames", "1", "--source"])
         .arg(format!("replay:{}", recording.display()))

@@ -1,18 +1,14 @@
 //! `fovea simulate` and `fovea run --source sim:…` from the command line.
 
-use assert_cmd::Command;
-use fovea::record::RecordingReader;
-use std::path::Path;
+mod common;
+use common::*;
 
-fn repo(rel: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
+use fovea::record::RecordingReader;
 
 #[test]
 fn simulate_writes_frames_and_ground_truth() {
     let out = std::env::temp_dir().join(format!("fovea-simulate-{}.mcap", std::process::id()));
-    Command::cargo_bin("fovea")
-        .unwrap()
+    fovea()
         .arg("simulate")
         .arg(repo("tests/scenes/checkerboard-waf.ron"))
         .args(["--frames", "2", "-o"])
@@ -43,8 +39,7 @@ fn simulate_writes_frames_and_ground_truth() {
 
 #[test]
 fn run_takes_a_simulated_scene_as_its_camera() {
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
+    let stats = fovea()
         .args([
             "run", "--pace", "fast", "--frames", "3", "--json", "--source",
         ])
@@ -54,12 +49,7 @@ fn run_takes_a_simulated_scene_as_its_camera() {
         ))
         .arg("--calib")
         .arg(repo("calib/example-waf.ron"))
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let stats: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        .ok_json();
     assert_eq!(stats["frames_in"], 3);
     assert_eq!(stats["frames_out"], 3);
     assert_eq!(stats["dropped_decode"], 0);

@@ -1,6 +1,8 @@
 //! The simulated camera, eq. 29 and the optical-flow study.
 
-use assert_cmd::Command;
+mod common;
+use common::*;
+
 use fovea::model::{AdWaf, Camera, Lens, WafLens};
 use fovea::sim::flow::{self, FlowConfig, FlowError, FlowMotion};
 use fovea::sim::render::{render_plane, Checkerboard};
@@ -139,8 +141,7 @@ fn rendering_is_deterministic_and_geometric() {
 #[test]
 fn cli_flow_json_and_pictures() {
     let dir = std::env::temp_dir().join(format!("fovea-flow-{}", std::process::id()));
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
+    let v = fovea()
         .args([
             "experiment",
             "flow",
@@ -152,12 +153,7 @@ fn cli_flow_json_and_pictures() {
             "--out-dir",
         ])
         .arg(&dir)
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        .ok_json();
     assert_eq!(v["motion"], "forward");
     assert!(v["claims"]
         .as_array()
@@ -175,8 +171,7 @@ fn cli_flow_json_and_pictures() {
         assert!(bytes.starts_with(b"\x89PNG"), "{f}");
     }
     std::fs::remove_dir_all(&dir).ok();
-    let err = Command::cargo_bin("fovea")
-        .unwrap()
+    let err = fovea()
         .args(["experiment", "flow", "--motion", "forward", "--vcs", "-1"])
         .assert()
         .failure()
@@ -207,8 +202,7 @@ fn degenerate_vcs_radius_is_an_error_not_nan() {
             other => panic!("--vcs {r}: {other:?}"),
         }
     }
-    let err = Command::cargo_bin("fovea")
-        .unwrap()
+    let err = fovea()
         .args([
             "experiment",
             "flow",

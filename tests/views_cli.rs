@@ -3,12 +3,10 @@
 // A test crate: helpers outside #[test] functions may unwrap too.
 #![allow(clippy::unwrap_used)]
 
-use assert_cmd::Command;
-use std::path::Path;
+mod common;
+use common::*;
 
-fn fovea() -> Command {
-    Command::cargo_bin("fovea").unwrap()
-}
+use std::path::Path;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -184,7 +182,7 @@ fn lens_image_renders_every_lens() {
 fn bench_accuracy_smoke() {
     let dir = tempfile::tempdir().unwrap();
     let plot = dir.path().join("plot.png");
-    let out = fovea()
+    let v = fovea()
         .args([
             "bench",
             "accuracy",
@@ -199,12 +197,7 @@ fn bench_accuracy_smoke() {
             "--plot",
         ])
         .arg(&plot)
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        .ok_json();
     let kernels = v["kernels"].as_array().unwrap();
     // 2 views × 2 pixel kinds × 5 kernels.
     assert_eq!(kernels.len(), 20);

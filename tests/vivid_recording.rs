@@ -2,7 +2,9 @@
 //! (captured by `fovea record` inside the VM of `tests/vm/`), replayed like any recording.
 //! vivid's 75% colour bars with its on-screen text at the top.
 
-use assert_cmd::Command;
+mod common;
+use common::*;
+
 use fovea::frame::decode::decode_into;
 use fovea::frame::PixelKind;
 use fovea::frame::{FourCc, FramePool};
@@ -86,32 +88,20 @@ fn vivid_recording_replays_as_the_driver_delivered_it() {
 #[test]
 fn vivid_recording_through_the_cli() {
     let path = recording();
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
+    let v = fovea()
         .args(["recording", "info", "--json"])
         .arg(&path)
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let v: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        .ok_json();
     assert_eq!(v["streams"][0]["frames"], 5);
     assert_eq!(v["streams"][0]["gaps"], 0);
     assert_eq!(v["streams"][0]["info"]["driver"], "vivid");
     assert_eq!(v["end"]["kind"], "complete");
     // The live pipeline takes it like a camera: every frame through the views.
-    let out = Command::cargo_bin("fovea")
-        .unwrap()
+    let stats = fovea()
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .args(["run", "--pace", "fast", "--json", "--source"])
         .arg(format!("replay:{}", path.display()))
-        .assert()
-        .success()
-        .get_output()
-        .stdout
-        .clone();
-    let stats: serde_json::Value = serde_json::from_slice(&out).unwrap();
+        .ok_json();
     assert_eq!(stats["frames_in"], 5, "{stats}");
     assert_eq!(stats["frames_out"], 5, "{stats}");
     assert_eq!(stats["disconnects"], 0, "{stats}");

@@ -1,0 +1,50 @@
+//! Helpers shared by the integration tests. A test binary takes them with `mod common;`
+//! (each binary compiles its own copy, so not every binary uses every helper).
+#![allow(dead_code)]
+
+use assert_cmd::Command;
+use std::path::{Path, PathBuf};
+
+/// A path in the source tree.
+pub fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// The `fovea` binary of this build.
+pub fn fovea() -> Command {
+    Command::cargo_bin("fovea").expect("the fovea binary is built for the tests")
+}
+
+/// Run a command and take what it printed, asserting success or failure (assert_cmd
+/// prints the command, its status and both outputs when the assertion fails).
+pub trait Run {
+    /// Stdout of a run that must succeed.
+    fn ok_stdout(&mut self) -> Vec<u8>;
+    /// Stdout, as JSON, of a run that must succeed.
+    fn ok_json(&mut self) -> serde_json::Value;
+    /// Stderr of a run that must fail; it must not be a panic.
+    fn failed_stderr(&mut self) -> String;
+}
+
+impl Run for Command {
+    fn ok_stdout(&mut self) -> Vec<u8> {
+        self.assert().success().get_output().stdout.clone()
+    }
+
+    fn ok_json(&mut self) -> serde_json::Value {
+        let out = self.ok_stdout();
+        serde_json::from_slice(&out).unwrap_or_else(|e| {
+            panic!(
+                "stdout is not JSON ({e}):\n{}",
+                String::from_utf8_lossy(&out)
+            )
+        })
+    }
+
+    fn failed_stderr(&mut self) -> String {
+        let out = self.assert().failure().get_output().clone();
+        let err = String::from_utf8_lossy(&out.stderr).into_owned();
+        assert!(!err.contains("panicked"), "the command panicked:\n{err}");
+        err
+    }
+}
