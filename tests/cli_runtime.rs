@@ -192,3 +192,62 @@ fn bench_accuracy_refuses_an_unknown_view_name_and_lists_the_known_ones() {
         "{err}"
     );
 }
+
+// Issue 16's leftover: `fovea run --record` from a replay copied the replayed recording's
+// calibration reference ("cam.ron", relative to *that* recording), so the new recording
+// named a file that is not beside it and could not be replayed.
+#[test]
+fn a_recording_made_from_a_replay_names_the_calibration_it_was_made_with() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::copy(repo("calib/example-waf.ron"), a.join("cam.ron")).unwrap();
+    let first = a.join("first.mcap");
+    fovea()
+        .args([
+            "record",
+            "--calibration",
+            "cam.ron",
+            "--frames",
+            "4",
+            "--source",
+        ])
+        .arg(format!(
+            "replay:{}",
+            repo("recordings/sim-waf-checkerboard-640x480.mcap").display()
+        ))
+        .arg("-o")
+        .arg(&first)
+        .assert()
+        .success();
+    let second = b.join("second.mcap");
+    fovea()
+        .current_dir(dir.path())
+        .args(["run", "--pace", "fast", "--source"])
+        .arg(format!("replay:{}", first.display()))
+        .arg("--record")
+        .arg(&second)
+        .assert()
+        .success();
+    let info = fovea()
+        .args(["recording", "info", "--json"])
+        .arg(&second)
+        .ok_json();
+    let reference = info["streams"][0]["info"]["calibration"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no calibration reference: {info}"))
+        .to_string();
+    assert_eq!(
+        Path::new(&reference),
+        std::fs::canonicalize(a.join("cam.ron")).unwrap(),
+        "{info}"
+    );
+    // And it replays from anywhere, finding that file.
+    let out = fovea()
+        .current_dir(&b)
+        .args(["run", "--pace", "fast", "--json", "--source"])
+        .arg(format!("replay:{}", second.display()))
+        .ok_json();
+    assert_eq!(out["frames_out"], 4, "{out}");
+}

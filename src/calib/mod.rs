@@ -35,7 +35,7 @@ pub mod target;
 use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
 use glam::DVec2;
-pub use reference::{resolve_reference, FoundBy, ResolvedReference};
+pub use reference::{reference_for, resolve_reference, FoundBy, ResolvedReference};
 use ron_error::{field_position, parse_error_position};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

@@ -50,6 +50,27 @@ pub struct ResolvedReference {
     pub found_by: FoundBy,
 }
 
+/// The reference a new recording at `recording` should store for the calibration file
+/// `calibration`, so that [`resolve_reference`] finds that file again from wherever the
+/// recording is read: the path relative to the recording's directory when the file lies
+/// inside it (the pair moves together), else the absolute path. A path that cannot be
+/// made absolute (the file is gone) is kept as given.
+pub fn reference_for(calibration: &Path, recording: &Path) -> String {
+    let Ok(file) = std::fs::canonicalize(calibration) else {
+        return calibration.display().to_string();
+    };
+    let dir = recording
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if let Ok(dir) = std::fs::canonicalize(dir) {
+        if let Ok(rel) = file.strip_prefix(&dir) {
+            return rel.display().to_string();
+        }
+    }
+    file.display().to_string()
+}
+
 /// The file a calibration reference stored in `recording` names (see the module docs for
 /// the order of the places looked).
 pub fn resolve_reference(
@@ -135,6 +156,36 @@ mod tests {
             dir: dir.to_path_buf(),
             origin: Origin::EnvVar,
         }]
+    }
+
+    #[test]
+    fn a_reference_for_a_new_recording_resolves_back_to_the_file() {
+        let root = tempfile::tempdir().unwrap();
+        let (inside, outside) = (root.path().join("run"), root.path().join("elsewhere"));
+        std::fs::create_dir_all(inside.join("calib")).unwrap();
+        std::fs::create_dir_all(&outside).unwrap();
+        let beside = inside.join("calib/cam.ron");
+        let far = outside.join("other.ron");
+        std::fs::write(&beside, "x").unwrap();
+        std::fs::write(&far, "x").unwrap();
+        let recording = inside.join("rec.mcap");
+        // Inside the recording's directory: relative, so the pair can move together.
+        let r = reference_for(&beside, &recording);
+        assert_eq!(Path::new(&r), Path::new("calib/cam.ron"));
+        // Elsewhere: absolute.
+        let r = reference_for(&far, &recording);
+        assert!(Path::new(&r).is_absolute(), "{r}");
+        for file in [&beside, &far] {
+            let r = reference_for(file, &recording);
+            let found = resolve_reference_in(&r, &recording, Vec::new()).unwrap();
+            assert_eq!(
+                std::fs::canonicalize(found.path).unwrap(),
+                std::fs::canonicalize(file).unwrap()
+            );
+        }
+        // A file that is gone is named as given.
+        let gone = outside.join("gone.ron");
+        assert_eq!(reference_for(&gone, &recording), gone.display().to_string());
     }
 
     #[test]

@@ -7,8 +7,10 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
 use fovea::pipeline::{
-    Event, Pipeline, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status, ViewFilter,
+    Event, Pipeline, RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status,
+    ViewFilter,
 };
+use fovea::record::RecorderOptions;
 use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::{Pacing, ReplaySource};
 use fovea::source::sim::SimPacing;
@@ -159,6 +161,24 @@ impl Sink for PngSink {
     }
 }
 
+/// The calibration `fovea run` uses and why.
+struct Chosen {
+    path: PathBuf,
+    why: String,
+    /// A bundled data file, named by its bundled name (found on any machine with fovea).
+    bundled: Option<String>,
+}
+
+impl Chosen {
+    /// The reference a recording made at `recording` stores for it.
+    fn reference(&self, recording: &Path) -> String {
+        match &self.bundled {
+            Some(name) => name.clone(),
+            None => fovea::calib::reference_for(&self.path, recording),
+        }
+    }
+}
+
 /// The calibration `fovea run` uses and why: `--calib`; else the one a replayed recording
 /// names ([`fovea::calib::resolve_reference`]; an error when it cannot be found); else the
 /// bundled example.
@@ -166,34 +186,41 @@ fn choose_calibration(
     given: Option<&Path>,
     source: &SourceSpec,
     options: &OpenOptions,
-) -> Result<(PathBuf, String)> {
+) -> Result<Chosen> {
     if let Some(path) = given {
-        return Ok((path.to_path_buf(), "--calib".into()));
+        return Ok(Chosen {
+            path: path.to_path_buf(),
+            why: "--calib".into(),
+            bundled: None,
+        });
     }
     if let SourceSpec::Replay(recording) = source {
         let replay = ReplaySource::open(recording, options.replay.clone())
             .with_context(|| format!("opening {source}"))?;
         if let Some(reference) = &replay.stream().calibration {
             let found = fovea::calib::resolve_reference(reference, recording)?;
-            return Ok((
-                found.path,
-                format!(
+            return Ok(Chosen {
+                why: format!(
                     "named by the recording as {reference:?}, {}",
                     found.found_by
                 ),
-            ));
+                bundled: (found.found_by == fovea::calib::FoundBy::Bundled)
+                    .then(|| reference.clone()),
+                path: found.path,
+            });
         }
     }
     let path = data_file(DEFAULT_CALIBRATION).context(
         "no calibration: give --calib FILE.ron (your camera's calibration); the bundled \
          example calibration is not installed",
     )?;
-    Ok((
+    Ok(Chosen {
         path,
-        "the bundled example: the source names no calibration; pass --calib FILE.ron for \
-         your camera"
+        why: "the bundled example: the source names no calibration; pass --calib FILE.ron \
+              for your camera"
             .into(),
-    ))
+        bundled: Some(DEFAULT_CALIBRATION.into()),
+    })
 }
 
 pub fn run(args: RunArgs) -> Result<()> {
@@ -212,9 +239,13 @@ pub fn run(args: RunArgs) -> Result<()> {
     options.replay.pacing = replay_pacing;
     options.replay.looping = args.looping;
     options.sim.pacing = sim_pacing;
-    let (calib_path, why) = choose_calibration(args.calib.as_deref(), &source, &options)?;
-    eprintln!("fovea run: calibration {} ({why})", calib_path.display());
-    let calibration = Calibration::load(&calib_path)?;
+    let chosen = choose_calibration(args.calib.as_deref(), &source, &options)?;
+    eprintln!(
+        "fovea run: calibration {} ({})",
+        chosen.path.display(),
+        chosen.why
+    );
+    let calibration = Calibration::load(&chosen.path)?;
     let views = load_config(args.views.as_deref())?;
     let mut builder = Pipeline::builder()
         .source(source.clone(), options)
@@ -234,7 +265,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         builder = builder.lossless(true);
     }
     if let Some(path) = &args.record {
-        builder = builder.record(path.clone());
+        // The calibration used, as this recording must name it (not the source's reference,
+        // which is relative to the replayed recording).
+        builder = builder.sink(Box::new(
+            RecorderSink::new(path, RecorderOptions::default())
+                .calibration_reference(chosen.reference(path)),
+        ));
     }
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -271,6 +271,7 @@ pub struct RecorderSink {
     stream: Option<StreamId>,
     written: u64,
     failed: bool,
+    calibration: Option<String>,
 }
 
 impl RecorderSink {
@@ -283,7 +284,16 @@ impl RecorderSink {
             stream: None,
             written: 0,
             failed: false,
+            calibration: None,
         }
+    }
+
+    /// Store this calibration reference in the recording instead of the source's (which,
+    /// from a replay, is relative to that other recording). Make it with
+    /// [`crate::calib::reference_for`].
+    pub fn calibration_reference(mut self, reference: String) -> Self {
+        self.calibration = Some(reference);
+        self
     }
 
     /// Frames the file holds, read back (0 when it cannot be read at all).
@@ -309,7 +319,15 @@ impl Sink for RecorderSink {
 
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
         let mut recorder = Recorder::create(&self.path, self.options.clone())?;
-        self.stream = Some(recorder.add_stream(stream)?);
+        let id = match &self.calibration {
+            Some(reference) => {
+                let mut stream = stream.clone();
+                stream.calibration = Some(reference.clone());
+                recorder.add_stream(&stream)?
+            }
+            None => recorder.add_stream(stream)?,
+        };
+        self.stream = Some(id);
         self.recorder = Some(recorder);
         Ok(())
     }
