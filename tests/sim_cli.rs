@@ -54,3 +54,32 @@ fn run_takes_a_simulated_scene_as_its_camera() {
     assert_eq!(stats["frames_out"], 3);
     assert_eq!(stats["dropped_decode"], 0);
 }
+
+// Issue 16's leftover: a scene seen through a calibration file was remapped with the
+// bundled example unless --calib named the same file again.
+#[test]
+fn run_on_a_scene_remaps_with_the_scene_s_own_calibration_file() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::copy(repo("calib/example-waf.ron"), dir.path().join("cam.ron")).unwrap();
+    let scene = dir.path().join("scene.ron");
+    std::fs::write(
+        &scene,
+        "Scene(target: Checkerboard(rows: 7, cols: 9, square: 24.0), \
+         geometry: Plane(distance: 150.0), lens: Calibration(\"cam.ron\"), \
+         sensor: (width: 320, height: 240, fps: 30.0))",
+    )
+    .unwrap();
+    let out = fovea()
+        .args(["run", "--pace", "fast", "--frames", "2", "--source"])
+        .arg(format!("sim:{}", scene.display()))
+        .assert()
+        .success()
+        .get_output()
+        .clone();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let cam = std::fs::canonicalize(dir.path().join("cam.ron")).unwrap();
+    assert!(
+        err.contains(&format!("calibration {} (the scene's lens", cam.display())),
+        "{err}"
+    );
+}

@@ -13,7 +13,7 @@ use fovea::pipeline::{
 use fovea::record::RecorderOptions;
 use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::{Pacing, ReplaySource};
-use fovea::source::sim::SimPacing;
+use fovea::source::sim::{SimPacing, SimSource};
 use fovea::source::{FrameSource, OpenOptions, SourceSpec};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -181,7 +181,8 @@ impl Chosen {
 
 /// The calibration `fovea run` uses and why: `--calib`; else the one a replayed recording
 /// names ([`fovea::calib::resolve_reference`]; an error when it cannot be found); else the
-/// bundled example.
+/// calibration file a scene's lens is (`lens: Calibration("…")`); else the bundled
+/// example.
 fn choose_calibration(
     given: Option<&Path>,
     source: &SourceSpec,
@@ -207,6 +208,17 @@ fn choose_calibration(
                 bundled: (found.found_by == fovea::calib::FoundBy::Bundled)
                     .then(|| reference.clone()),
                 path: found.path,
+            });
+        }
+    }
+    if let SourceSpec::Sim(scene) = source {
+        let sim = SimSource::open(scene, options.sim.clone())
+            .with_context(|| format!("opening {source}"))?;
+        if let Some(file) = &sim.stream().calibration {
+            return Ok(Chosen {
+                path: PathBuf::from(file),
+                why: "the scene's lens: Calibration(…)".into(),
+                bundled: None,
             });
         }
     }

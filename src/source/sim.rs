@@ -8,6 +8,7 @@
 use super::{FrameInterval, FrameSource, SourceError, SourceStats, StreamInfo};
 use crate::frame::encode::encode_rgb8;
 use crate::frame::{monotonic_now_ns, unix_now_ns, FourCc, Frame, FrameFormat, FramePool};
+use crate::sim::scene::LensSource;
 use crate::sim::{Scene, Simulator};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -61,11 +62,24 @@ impl SimSource {
             device: format!("sim:{}", path.display()),
             reason: crate::error::Chain(&e).to_string(),
         })?;
-        Ok(Self::from_simulator(
-            Simulator::new(scene),
-            &path.display().to_string(),
-            options,
-        ))
+        // A scene seen through a calibration file names it, as a recording does: what
+        // `fovea run` remaps its frames with, and what `fovea record` stores.
+        let calibration = match &scene.scene().lens {
+            LensSource::Calibration(file) => {
+                let full = path.parent().unwrap_or(Path::new("")).join(file);
+                Some(
+                    std::fs::canonicalize(&full)
+                        .unwrap_or(full)
+                        .display()
+                        .to_string(),
+                )
+            }
+            LensSource::Model { .. } => None,
+        };
+        let mut source =
+            Self::from_simulator(Simulator::new(scene), &path.display().to_string(), options);
+        source.stream.calibration = calibration;
+        Ok(source)
     }
 
     /// A source over an already built simulator.
