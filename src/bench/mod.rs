@@ -1,6 +1,7 @@
 //! Benchmark harnesses that other programs (the `fovea bench` command, CI scripts, a user's
 //! own comparison) can run: [`accuracy`] measures every remap kernel × view against the
-//! `f64` reference and against OpenCV on the same maps.
+//! `f64` reference and against OpenCV on the same maps; [`detect`] scores the chessboard
+//! detectors on simulated WAF views and OpenCV's sample photographs.
 //!
 //! What this module may touch: it times code on the caller's thread, writes scratch files
 //! under the system temporary directory and runs a Python interpreter for the current-OpenCV
@@ -11,6 +12,7 @@
 //! depends on it.
 
 pub mod accuracy;
+pub mod detect;
 #[cfg(feature = "opencv")]
 mod opencv;
 mod python;

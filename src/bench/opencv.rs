@@ -120,3 +120,49 @@ pub(super) fn time_remap(
     }
     Ok(out)
 }
+
+/// OpenCV's `findChessboardCornersSB` (flags NORMALIZE_IMAGE | EXHAUSTIVE | ACCURACY) on a
+/// Gray8 image, then `cornerSubPix` (window 11×11, no dead zone, 30 iterations or 0.001 px)
+/// when `subpix`; the corners in OpenCV's order, moved to the crate's image frame (+0.5).
+/// `Ok(None)` when OpenCV finds no board.
+pub(super) fn find_chessboard(
+    gray: &[u8],
+    width: usize,
+    height: usize,
+    (cols, rows): (u32, u32),
+    subpix: bool,
+) -> Result<Option<Vec<glam::DVec2>>, String> {
+    use opencv::calib3d;
+    use opencv::core::{Point2f, Size, TermCriteria, Vector};
+    let err = |e: opencv::Error| e.to_string();
+    let input = mat_u8(height, width, PixelKind::Gray8, Some(gray)).map_err(|e| e.to_string())?;
+    let size = Size::new(cols as i32, rows as i32);
+    let mut corners: Vector<Point2f> = Vector::new();
+    let flags = calib3d::CALIB_CB_NORMALIZE_IMAGE
+        | calib3d::CALIB_CB_EXHAUSTIVE
+        | calib3d::CALIB_CB_ACCURACY;
+    let found =
+        calib3d::find_chessboard_corners_sb(&input, size, &mut corners, flags).map_err(err)?;
+    if !found || corners.len() != (cols * rows) as usize {
+        return Ok(None);
+    }
+    if subpix {
+        let criteria =
+            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.001)
+                .map_err(err)?;
+        imgproc::corner_sub_pix(
+            &input,
+            &mut corners,
+            Size::new(5, 5),
+            Size::new(-1, -1),
+            criteria,
+        )
+        .map_err(err)?;
+    }
+    Ok(Some(
+        corners
+            .iter()
+            .map(|p| glam::DVec2::new(f64::from(p.x) + 0.5, f64::from(p.y) + 0.5))
+            .collect(),
+    ))
+}

@@ -28,6 +28,7 @@
 //! (module [`reference`]) turns that into a file: beside the recording, as given, or a
 //! bundled data file.
 
+pub mod detect;
 pub mod reference;
 pub mod ron_error;
 pub mod target;

@@ -175,7 +175,7 @@ fn export(args: ExportArgs) -> Result<()> {
         }
         let n = counts[rec.stream];
         counts[rec.stream] += 1;
-        if n % every != 0 {
+        if !n.is_multiple_of(every) {
             continue;
         }
         let f = &rec.frame;

@@ -246,7 +246,7 @@ pub fn scan(path: &Path, mut progress: impl FnMut(u64)) -> Result<RecordingStats
         s.first_arrival_unix_ns.get_or_insert(f.arrival_unix_ns);
         s.last_arrival_unix_ns = Some(f.arrival_unix_ns);
         n += 1;
-        if n % 64 == 0 {
+        if n.is_multiple_of(64) {
             progress(reader.position());
         }
     }

@@ -418,7 +418,7 @@ impl Scene {
                 ),
             ));
         }
-        if s.format == "NV12" && (s.width % 2 != 0 || s.height % 2 != 0) {
+        if s.format == "NV12" && (!s.width.is_multiple_of(2) || !s.height.is_multiple_of(2)) {
             return Err(invalid(
                 "format",
                 format!(
@@ -428,7 +428,7 @@ impl Scene {
                 ),
             ));
         }
-        if (s.format == "YUYV" || s.format == "UYVY") && s.width % 2 != 0 {
+        if (s.format == "YUYV" || s.format == "UYVY") && !s.width.is_multiple_of(2) {
             return Err(invalid(
                 "format",
                 format!(
@@ -910,7 +910,7 @@ impl LoadedScene {
                 if rho > *radius {
                     return None;
                 }
-                let ring = ((rho / spacing) as u64) % 2 == 0;
+                let ring = ((rho / spacing) as u64).is_multiple_of(2);
                 let spoke = *spokes > 0 && {
                     let a = uv.y.atan2(uv.x).rem_euclid(std::f64::consts::TAU);
                     let k = a / std::f64::consts::TAU * *spokes as f64;

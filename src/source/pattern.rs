@@ -163,7 +163,7 @@ impl FrameSource for PatternSource {
         self.index += 1;
         self.sequence += 1;
         if let Some(n) = s.drop_every {
-            if self.index % n == 0 {
+            if self.index.is_multiple_of(n) {
                 self.sequence += 1;
             }
         }

@@ -506,7 +506,7 @@ fn candidate_sizes(sizes: &[SizeRange]) -> Vec<(u32, u32)> {
                 out.push((max_width, max_height));
                 out.push((min_width, min_height));
                 let on_grid = |v: u32, min: u32, max: u32, step: u32| {
-                    v >= min && v <= max && (v - min) % step.max(1) == 0
+                    v >= min && v <= max && (v - min).is_multiple_of(step.max(1))
                 };
                 out.extend(COMMON_SIZES.iter().copied().filter(|&(w, h)| {
                     on_grid(w, min_width, max_width, step_width)
