@@ -10,6 +10,7 @@ PACKAGES=(
   libclang-dev      # feature v4l2 (default): v4l2-sys-mit generates its bindings with bindgen
   linux-libc-dev    # feature v4l2: <linux/videodev2.h> for those bindings
   libopencv-dev clang  # feature `opencv` (with libclang-dev): bench accuracy times cv::remap (OpenCV 4.6)
+  opencv-doc        # OpenCV's sample chessboard photographs (examples/data/left01.jpg…): tests/calib_detect.rs, bench detect
   # tests/v4l2_vivid.rs (tests/vm/): a tiny VM with the kernel's vivid capture driver.
   qemu-system-x86   # runs it (TCG)
   linux-image-amd64 # its kernel, and the vivid module with its dependencies

@@ -20,6 +20,9 @@ pub enum BenchCommand {
     Accuracy(AccuracyArgs),
     /// The live pipeline replaying the bundled recordings: fps, latency, memory.
     Pipeline(super::bench_pipeline::PipelineArgs),
+    /// The chessboard detectors on simulated WAF views (detection rate by field angle,
+    /// corner error against the truth) and on OpenCV's sample photographs.
+    Detect(super::bench_detect::DetectArgs),
 }
 
 /// `fovea bench accuracy` options.
@@ -77,6 +80,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
     match cmd {
         BenchCommand::Accuracy(args) => run_accuracy(args),
         BenchCommand::Pipeline(args) => super::bench_pipeline::run(args),
+        BenchCommand::Detect(args) => super::bench_detect::run(args),
     }
 }
 

@@ -7,6 +7,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 mod bench_cmd;
+mod bench_detect;
 mod bench_pipeline;
 mod bench_plot;
 mod camera_args;

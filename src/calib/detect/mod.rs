@@ -14,10 +14,10 @@
 //!    labelled `(u, v)` grid and drops any corner it cannot prove sits on the grid. They
 //!    were chosen over the other front-ends by `fovea bench detect` (README, "Calibration
 //!    target detection"); [`Method`] names the candidates the benchmark compares.
-//! 2. **Sub-pixel refinement** ([`refine`]): OpenCV's `cornerSubPix` condition (every
-//!    gradient in a window is orthogonal to the ray from the corner), with a window sized
-//!    from the distance to the corner's grid neighbours, so it stays on one corner where
-//!    the WAF periphery compresses the squares to a few pixels.
+//! 2. **Sub-pixel positions**: `chess-corners`' quadratic saddle-point fit. fovea's own
+//!    `cornerSubPix`-style refinement ([`refine`], a window sized from the distance to the
+//!    corner's grid neighbours) is a benchmarked option, not the default: on the
+//!    simulated views it was less accurate than the saddle fit (README).
 //! 3. **Labels against the whole board** ([`label`]): the local grid is mapped onto the
 //!    board's `(col, row)` indices by one of its four in-plane rotations and an offset.
 //!    The rotation is fixed by the squares' colours: by convention the square diagonally
@@ -121,6 +121,9 @@ pub enum Method {
     Chess,
     /// ChESS corners refined by `chess-corners`' quadratic saddle-point fit.
     ChessSaddle,
+    /// [`Method::ChessSaddle`] on the image upscaled 2× (bilinear) first, for squares
+    /// compressed to a few pixels.
+    ChessSaddleX2,
     /// The Radon-transform corner detector of Duda and Frese (`chess-corners`), its own
     /// peak-fit positions.
     Radon,
@@ -128,13 +131,19 @@ pub enum Method {
 
 impl Method {
     /// Every candidate, in the benchmark's order.
-    pub const ALL: [Method; 3] = [Method::Chess, Method::ChessSaddle, Method::Radon];
+    pub const ALL: [Method; 4] = [
+        Method::Chess,
+        Method::ChessSaddle,
+        Method::ChessSaddleX2,
+        Method::Radon,
+    ];
 
     /// Short name, as printed by the benchmark.
     pub fn name(self) -> &'static str {
         match self {
             Method::Chess => "ChESS",
             Method::ChessSaddle => "ChESS+saddle",
+            Method::ChessSaddleX2 => "ChESS+saddle x2",
             Method::Radon => "Radon",
         }
     }
@@ -145,6 +154,9 @@ impl Method {
             Method::ChessSaddle => {
                 default_chess_config().with_refiner(chess_corners_refiner_saddle())
             }
+            Method::ChessSaddleX2 => default_chess_config()
+                .with_refiner(chess_corners_refiner_saddle())
+                .with_upscale(chess_corners::UpscaleConfig::fixed(2)),
             Method::Radon => DetectorConfig::radon(),
         }
     }
@@ -169,8 +181,8 @@ impl Default for Options {
     /// detection").
     fn default() -> Self {
         Options {
-            method: Method::Chess,
-            refine: true,
+            method: Method::ChessSaddle,
+            refine: false,
         }
     }
 }
