@@ -77,6 +77,9 @@
 //! - [`pipeline`]: the main entry point for embedding (above).
 //! - [`config`]: configuration files as library API — view sets, capture settings, any
 //!   RON config — and the choice of views by name (`--views whole,fovea`).
+//! - [`daemon`] (feature `daemon`): `fovea daemon` as a library — the config file and its
+//!   check, one supervised pipeline per camera, reload, rolling recording, systemd's
+//!   notify protocol and watchdog.
 //! - [`data`]: bundled data (`calib/`, `recordings/`) found at run time:
 //!   `$FOVEA_DATA_DIR`, beside the executable, the source tree, the system data
 //!   directories; never a path compiled in.
@@ -105,6 +108,8 @@
 pub mod bench;
 pub mod calib;
 pub mod config;
+#[cfg(feature = "daemon")]
+pub mod daemon;
 pub mod data;
 pub mod error;
 pub mod frame;

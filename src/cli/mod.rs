@@ -10,6 +10,8 @@ mod bench_cmd;
 mod bench_pipeline;
 mod bench_plot;
 mod camera_args;
+#[cfg(feature = "daemon")]
+mod daemon_cmd;
 mod devices_cmd;
 mod flow_cmd;
 mod image_io;
@@ -63,18 +65,29 @@ enum Command {
     /// Inspect or export MCAP recordings.
     #[command(subcommand)]
     Recording(recording_cmd::RecordingCommand),
+    /// Run as a service: the cameras of a config file, systemd notify/watchdog, SIGHUP
+    /// reload, rolling recording.
+    #[cfg(feature = "daemon")]
+    Daemon(daemon_cmd::DaemonArgs),
 }
 
 /// Run the command line; the process's exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
-    // Library warnings (driver adjustments, skipped chunks) go to stderr.
-    let _ = tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_max_level(tracing::Level::WARN)
-        .with_target(false)
-        .without_time()
-        .try_init();
+    // Library warnings (driver adjustments, skipped chunks) go to stderr. The daemon sets
+    // up its own log (level from its config, the journal's format under systemd).
+    #[cfg(feature = "daemon")]
+    let own_log = matches!(cli.command, Command::Daemon(_));
+    #[cfg(not(feature = "daemon"))]
+    let own_log = false;
+    let _ = (!own_log).then(|| {
+        tracing_subscriber::fmt()
+            .with_writer(std::io::stderr)
+            .with_max_level(tracing::Level::WARN)
+            .with_target(false)
+            .without_time()
+            .try_init()
+    });
     let result = match cli.command {
         Command::Model(cmd) => model_cmd::run(cmd),
         Command::Paper(args) => paper_cmd::run(args),
@@ -88,6 +101,8 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Simulate(args) => sim_cmd::run(args),
         Command::Recording(cmd) => recording_cmd::run(cmd),
+        #[cfg(feature = "daemon")]
+        Command::Daemon(args) => daemon_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -46,6 +46,7 @@ mod meta;
 mod parse;
 pub mod proto;
 mod reader;
+pub mod rolling;
 mod writer;
 
 pub use damage::{damage_trial, DamageTrial};
