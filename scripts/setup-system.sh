@@ -9,6 +9,7 @@ PACKAGES=(
   python3 python3-venv  # tests/python: an independent MCAP reader (PyPI `mcap`; scripts/setup-python.sh makes its venv)
   libclang-dev      # feature v4l2 (default): v4l2-sys-mit generates its bindings with bindgen
   linux-libc-dev    # feature v4l2: <linux/videodev2.h> for those bindings
+  systemd           # tests/daemon.rs: systemd-analyze verify / security --offline on systemd/fovea.service
   libopencv-dev clang  # feature `opencv` (with libclang-dev): bench accuracy times cv::remap (OpenCV 4.6)
   # tests/v4l2_vivid.rs (tests/vm/): a tiny VM with the kernel's vivid capture driver.
   qemu-system-x86   # runs it (TCG)

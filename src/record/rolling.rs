@@ -2,8 +2,10 @@
 //! duration, the oldest deleted past a byte budget, and a full disk survived.
 //!
 //! A [`RollingRecorder`] writes every frame it is given into the current segment, a
-//! [`Recorder`] of its own: `DIR/PREFIX-YYYYMMDDTHHMMSSZ-NNNN.mcap` (UTC of the segment's
-//! first frame; names sort in time order). A segment is closed, finished and renamed into
+//! [`Recorder`] of its own: `DIR/PREFIX-YYYYMMDDTHHMMSSZ-NNNN.mcap` (UTC wall-clock time
+//! when the segment was opened; names sort in time order, and the budget deletes in name
+//! order, so a clock set late — a robot without a real-time clock booting in 1970 — makes
+//! the files of before the clock was set the first to go). A segment is closed, finished and renamed into
 //! place once its file reaches [`RollingConfig::segment_mb`] or it spans
 //! [`RollingConfig::segment_s`] of frame time; then the oldest files of the prefix
 //! (finished segments, and `.part` files a crash left behind) are deleted until what is
@@ -396,13 +398,11 @@ impl RollingRecorder {
                 reason: "rolling recording: no stream".into(),
             });
         };
-        let unix_s = if frame.arrival_unix_ns > 0 {
-            frame.arrival_unix_ns / 1_000_000_000
-        } else {
-            SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map_or(0, |d| d.as_secs())
-        };
+        // The wall clock when the segment starts, not the frame's arrival stamp: a replay
+        // carries the recording's own times, which repeat when it loops.
+        let unix_s = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs());
         let stamp = utc_stamp(unix_s);
         // Never replace a file: a restart in the same second continues the numbering.
         let path = loop {
@@ -578,6 +578,108 @@ impl Drop for RollingRecorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    use crate::frame::FramePool;
+    use crate::source::{open, FrameSource, OpenOptions, SourceSpec};
+
+    /// `n` pattern frames, arrivals `step_ns` apart.
+    fn frames(n: usize, step_ns: u64) -> (StreamInfo, Vec<Frame>) {
+        let spec: SourceSpec = "pattern:GREY:64x48@30".parse().unwrap();
+        let mut src = open(&spec, &OpenOptions::default()).unwrap();
+        src.start().unwrap();
+        let pool = FramePool::new(n + 2);
+        let frames = (0..n)
+            .map(|i| {
+                let mut f = src.next_frame(&pool, Duration::from_secs(1)).unwrap();
+                f.arrival_unix_ns = 1_000_000_000 + i as u64 * step_ns;
+                f
+            })
+            .collect();
+        (src.stream().clone(), frames)
+    }
+
+    fn readable(path: &Path) -> u64 {
+        scan(path, |_| {})
+            .unwrap()
+            .streams
+            .iter()
+            .map(|s| s.frames)
+            .sum()
+    }
+
+    #[test]
+    fn segments_close_by_frame_time_and_every_one_is_readable() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut config = RollingConfig::new(dir.path());
+        config.segment_s = 1;
+        let mut rec = RollingRecorder::new(config, "cam").unwrap();
+        let (stream, frames) = frames(35, 100_000_000);
+        assert!(rec.set_stream(&stream).is_empty());
+        let mut closed = Vec::new();
+        for f in &frames {
+            for e in rec.write(f) {
+                match e {
+                    RollingEvent::Closed { frames, .. } => closed.push(frames),
+                    other => panic!("{other:?}"),
+                }
+            }
+        }
+        for e in rec.finish() {
+            if let RollingEvent::Closed { frames, .. } = e {
+                closed.push(frames);
+            }
+        }
+        // 10 frames per second of frame time: 10, 10, 10, 5.
+        assert_eq!(closed, [10, 10, 10, 5]);
+        let files = rec.segment_files();
+        assert_eq!(files.len(), 4, "{files:?}");
+        let counts: Vec<u64> = files.iter().map(|(p, _)| readable(p)).collect();
+        assert_eq!(counts, [10, 10, 10, 5]);
+        assert_eq!(rec.state().frames_written, 35);
+    }
+
+    #[test]
+    fn the_budget_deletes_the_oldest_files_of_the_prefix_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let mb = vec![0u8; MB as usize];
+        // Older segments (a part file a crash left among them), and a file not ours.
+        for name in [
+            "cam-20200101T000000Z-0001.mcap",
+            "cam-20200101T000000Z-0002.mcap.77.part",
+            "cam-20200101T000001Z-0003.mcap",
+            "other-20190101T000000Z-0001.mcap",
+        ] {
+            std::fs::write(dir.path().join(name), &mb).unwrap();
+        }
+        let mut config = RollingConfig::new(dir.path());
+        config.segment_mb = 1;
+        config.budget_mb = 2;
+        let mut rec = RollingRecorder::new(config, "cam").unwrap();
+        let (stream, frames) = frames(3, 1_000_000);
+        rec.set_stream(&stream);
+        for f in &frames {
+            assert!(rec.write(f).is_empty());
+        }
+        rec.finish();
+        let mut left: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().into_string().unwrap())
+            .filter(|n| !n.starts_with('.'))
+            .collect();
+        left.sort();
+        // 3 MiB of ours at the start: the two oldest go, the newest old one and the new
+        // segment stay; the other prefix's file is never touched.
+        assert_eq!(left.len(), 3, "{left:?}");
+        assert_eq!(left[0], "cam-20200101T000001Z-0003.mcap");
+        assert!(
+            left[1].starts_with("cam-") && left[1].ends_with("-0001.mcap"),
+            "{left:?}"
+        );
+        assert_eq!(left[2], "other-20190101T000000Z-0001.mcap");
+        assert_eq!(rec.state().segments_deleted, 2);
+        assert_eq!(readable(&dir.path().join(&left[1])), 3);
+    }
 
     #[test]
     fn utc_stamps_match_known_dates() {
