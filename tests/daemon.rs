@@ -60,6 +60,18 @@ struct Daemon {
 
 impl Daemon {
     fn start(dir: &Path, config: &Path, extra: &[&str], watchdog_usec: Option<u64>) -> Daemon {
+        Daemon::start_with(dir, config, extra, watchdog_usec, false)
+    }
+
+    /// `journal`: `$JOURNAL_STREAM` names the log file, as systemd names the journal's
+    /// stream.
+    fn start_with(
+        dir: &Path,
+        config: &Path,
+        extra: &[&str],
+        watchdog_usec: Option<u64>,
+        journal: bool,
+    ) -> Daemon {
         let sock_path = dir.join("notify.sock");
         let _ = std::fs::remove_file(&sock_path);
         let socket = UnixDatagram::bind(&sock_path).unwrap();
@@ -79,6 +91,11 @@ impl Daemon {
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(std::fs::File::create(&log).unwrap());
+        if journal {
+            use std::os::unix::fs::MetadataExt;
+            let m = std::fs::metadata(&log).unwrap();
+            cmd.env("JOURNAL_STREAM", format!("{}:{}", m.dev(), m.ino()));
+        }
         match watchdog_usec {
             Some(us) => cmd.env("WATCHDOG_USEC", us.to_string()),
             None => cmd.env_remove("WATCHDOG_USEC").env("WATCHDOG_PID", "0"),
@@ -651,4 +668,52 @@ fn install_script_stages_everything_and_keeps_an_existing_config() {
     let text = run();
     assert!(text.contains("kept the existing"), "{text}");
     assert_eq!(std::fs::read_to_string(&config).unwrap(), edited);
+}
+
+/// Under systemd (`$JOURNAL_STREAM` names stderr) the log is in the journal's format:
+/// `<priority>message`, no timestamp (the journal adds its own).
+#[test]
+fn under_systemd_the_log_is_in_the_journal_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(dir.path(), &recording(), None, ONE_VIEW);
+    let mut d = Daemon::start_with(dir.path(), &cfg, &[], None, true);
+    d.wait_for("READY=1", |m, _| count(m, "READY=1") == 1);
+    assert_eq!(d.terminate(), 0);
+    let log = d.log();
+    let lines: Vec<&str> = log.lines().collect();
+    assert!(lines.len() >= 3, "{log}");
+    for l in &lines {
+        assert!(
+            l.starts_with("<6>") || l.starts_with("<4>") || l.starts_with("<3>"),
+            "not journal format: {l:?}"
+        );
+    }
+    assert!(log.contains("<6>ready: cam: "), "{log}");
+}
+
+/// A recording damaged in the middle (as a flaky USB link or a bad disk would): the daemon
+/// replays what is readable, loops, stays ready and stops cleanly.
+#[test]
+fn corrupt_frames_do_not_stop_the_daemon() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = dir.path().join("damaged.mcap");
+    let mut bytes = std::fs::read(recording()).unwrap();
+    let mid = bytes.len() / 2;
+    for b in &mut bytes[mid..mid + 4096] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&src, &bytes).unwrap();
+    let cfg = config(dir.path(), &src, None, ONE_VIEW);
+    let mut d = Daemon::start(dir.path(), &cfg, &[], Some(400_000));
+    d.wait_for("READY=1", |m, _| count(m, "READY=1") == 1);
+    // Two passes over the file (30 frames at 15 fps): more frames than it holds whole.
+    d.wait_for("frames past a loop", |m, _| {
+        m.iter().any(|(_, s)| {
+            s.find(" frames")
+                .and_then(|i| s[..i].rsplit(' ').next()?.parse::<u64>().ok())
+                .is_some_and(|n| n > 30)
+        })
+    });
+    assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
+    assert!(!d.log().contains("panicked"), "{}", d.log());
 }

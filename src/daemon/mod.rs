@@ -30,8 +30,9 @@
 //! This module owns the supervision only: capture, views and recording are the
 //! [`pipeline`](crate::pipeline)'s and [`record`](crate::record)'s. It touches no device
 //! itself and no file but the config, the files it names and the recordings' directory.
-//! Embedding: [`Daemon::handle`] gives a camera's [`PipelineHandle`] (subscribe to its
-//! views: the network publisher plugs in here).
+//! Embedding: [`Daemon::on_camera_start`] hands over each camera's [`PipelineHandle`]
+//! whenever its pipeline starts (subscribe to its views: the network publisher plugs in
+//! here).
 
 pub mod config;
 pub mod notify;
@@ -154,7 +155,10 @@ pub struct Daemon {
     ready: bool,
     last_reload_error: Option<String>,
     log_level: Option<Box<dyn Fn(tracing::Level) + Send>>,
+    on_start: Option<StartHook>,
 }
+
+type StartHook = Box<dyn FnMut(&str, &PipelineHandle) + Send>;
 
 /// The pipeline options of a camera: what a reload may not change without restarting it.
 fn same_pipeline(a: &CameraConfig, b: &CameraConfig) -> bool {
@@ -242,6 +246,7 @@ impl Daemon {
             ready: false,
             last_reload_error: None,
             log_level: None,
+            on_start: None,
         }
     }
 
@@ -255,12 +260,12 @@ impl Daemon {
         &self.config.path
     }
 
-    /// A running camera's pipeline handle (subscribe to its views, reconfigure it).
-    pub fn handle(&self, camera: &str) -> Option<PipelineHandle> {
-        self.cameras.iter().find_map(|c| match &c.state {
-            CamState::Running { pipeline, .. } if c.name() == camera => Some(pipeline.handle()),
-            _ => None,
-        })
+    /// Called with a camera's name and pipeline handle every time its pipeline starts (at
+    /// start-up, after a restart, for a camera a reload adds), from the supervisor's
+    /// thread: subscribe to its views there (the network publisher plugs in here). A
+    /// subscription stays through view swaps; a restarted camera is a new pipeline.
+    pub fn on_camera_start(&mut self, f: impl FnMut(&str, &PipelineHandle) + Send + 'static) {
+        self.on_start = Some(Box::new(f));
     }
 
     /// Run until `signals.terminate` (or every camera's source has ended), then stop every
@@ -284,7 +289,13 @@ impl Daemon {
             let now = Instant::now();
             let stall = self.config.stall_timeout();
             for cam in &mut self.cameras {
-                poll_camera(cam, now, stall);
+                if poll_camera(cam, now, stall) {
+                    if let (Some(f), CamState::Running { pipeline, .. }) =
+                        (self.on_start.as_mut(), &cam.state)
+                    {
+                        f(&cam.checked.config.name, &pipeline.handle());
+                    }
+                }
             }
             if !self.ready && self.cameras.iter().all(|c| c.settled) {
                 self.ready = true;
@@ -533,10 +544,11 @@ fn stop_camera(cam: &mut Camera) {
 }
 
 /// Follow one camera: start it when due, read its status events, note its progress.
-fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) {
+/// Whether its pipeline started now.
+fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) -> bool {
     if let CamState::Waiting { until, backoff } = cam.state {
         if now < until {
-            return;
+            return false;
         }
         match start_pipeline(&cam.checked) {
             Ok((pipeline, status, recording)) => {
@@ -556,6 +568,7 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) {
                 cam.progress_at = now;
                 cam.start_error = None;
                 cam.stalled = false;
+                return true;
             }
             Err(e) => {
                 let reason = Chain(&e).to_string();
@@ -576,10 +589,10 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) {
                 };
             }
         }
-        return;
+        return false;
     }
     let CamState::Running { pipeline, status } = &cam.state else {
-        return;
+        return false;
     };
     let mut restart = false;
     let mut ended = false;
@@ -650,16 +663,29 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) {
         }
         cam.settled = true;
     }
+    false
 }
 
 /// Whether a camera keeps the watchdog fed.
 fn alive(cam: &Camera, now: Instant, stall: Duration) -> bool {
-    match &cam.state {
-        CamState::Waiting { .. } | CamState::Ended => true,
-        CamState::Running { .. } => {
-            cam.reconnecting.is_some() || now.duration_since(cam.progress_at) < stall
-        }
-    }
+    feeds_watchdog(
+        matches!(cam.state, CamState::Running { .. }),
+        cam.reconnecting.is_some(),
+        now.duration_since(cam.progress_at),
+        stall,
+    )
+}
+
+/// The watchdog rule: a camera not running (its start being retried, or its source ended)
+/// or reconnecting is legitimately quiet; a running one must have published a frame within
+/// `stall`.
+fn feeds_watchdog(
+    running: bool,
+    reconnecting: bool,
+    since_frame: Duration,
+    stall: Duration,
+) -> bool {
+    !running || reconnecting || since_frame < stall
 }
 
 fn recording_status(state: &RollingState) -> String {
@@ -711,5 +737,45 @@ fn camera_status(cam: &Camera) -> String {
     match rec {
         Some(r) => format!("{name}: {body}; {r}"),
         None => format!("{name}: {body}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_running_camera_without_frames_starves_the_watchdog_unless_reconnecting() {
+        let stall = Duration::from_secs(5);
+        let (quiet, fresh) = (Duration::from_secs(6), Duration::from_millis(100));
+        assert!(feeds_watchdog(true, false, fresh, stall));
+        assert!(
+            !feeds_watchdog(true, false, quiet, stall),
+            "a wedged camera"
+        );
+        assert!(feeds_watchdog(true, true, quiet, stall), "reconnecting");
+        assert!(
+            feeds_watchdog(false, false, quiet, stall),
+            "start retried or ended"
+        );
+    }
+
+    #[test]
+    fn a_reload_restarts_a_camera_only_for_pipeline_settings() {
+        let a: CameraConfig =
+            ron::from_str(r#"(name: "c", source: "pattern:GREY:64x48@30", calibration: "x.ron")"#)
+                .unwrap();
+        let mut b = a.clone();
+        b.calibration = "y.ron".into();
+        b.views = Some("v.ron".into());
+        assert!(
+            same_pipeline(&a, &b),
+            "calibration and views are swapped in place"
+        );
+        b.interp = "nearest".into();
+        assert!(!same_pipeline(&a, &b));
+        let mut c = a.clone();
+        c.record = Some(crate::record::rolling::RollingConfig::new("/r"));
+        assert!(!same_pipeline(&a, &c));
     }
 }
