@@ -65,6 +65,9 @@ pub const DEFAULT_CONFIG: &str = "/etc/fovea/fovea.ron";
 /// How often the supervisor looks at its cameras and signals.
 const TICK: Duration = Duration::from_millis(20);
 
+/// How often a camera's statistics are taken (progress for the watchdog, STATUS figures).
+const STATS_EVERY: Duration = Duration::from_millis(100);
+
 /// First and largest wait between two attempts to start a camera.
 const START_BACKOFF: (Duration, Duration) = (Duration::from_millis(500), Duration::from_secs(30));
 
@@ -138,6 +141,8 @@ struct Camera {
     /// Logged as wedged (once per stall).
     stalled: bool,
     last_stats: Option<Stats>,
+    /// When the statistics were last taken.
+    stats_at: Option<Instant>,
 }
 
 impl Camera {
@@ -236,6 +241,7 @@ impl Daemon {
                 start_error: None,
                 stalled: false,
                 last_stats: None,
+                stats_at: None,
             })
             .collect();
         Daemon {
@@ -445,6 +451,7 @@ impl Daemon {
                     start_error: None,
                     stalled: false,
                     last_stats: None,
+                    stats_at: None,
                 });
             }
         }
@@ -568,6 +575,7 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) -> bool {
                 cam.progress_at = now;
                 cam.start_error = None;
                 cam.stalled = false;
+                cam.stats_at = None;
                 return true;
             }
             Err(e) => {
@@ -633,6 +641,17 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) -> bool {
             Status::Streaming(_) | Status::ViewsMissing { .. } => {}
         }
     }
+    // Statistics (a lock and a sort of the latency window) at most every 100 ms; status
+    // events every tick.
+    if !ended
+        && !restart
+        && cam
+            .stats_at
+            .is_some_and(|t| now.duration_since(t) < STATS_EVERY)
+    {
+        return false;
+    }
+    cam.stats_at = Some(now);
     let stats = pipeline.stats();
     if stats.frames_out > cam.frames_out {
         cam.frames_out = stats.frames_out;
