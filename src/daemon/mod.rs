@@ -375,6 +375,10 @@ impl Daemon {
             if !same_pipeline(&cam.checked.config, &next.config) {
                 continue;
             }
+            // Nothing of this camera changed: leave its views alone.
+            if cam.checked.calibration == next.calibration && cam.checked.views == next.views {
+                continue;
+            }
             if let CamState::Running { pipeline, .. } = &cam.state {
                 let f = &pipeline.stream().format;
                 let set = ViewSet::build(

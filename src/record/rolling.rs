@@ -339,9 +339,19 @@ impl RollingRecorder {
     /// fails: a failure stops the recording and comes back as an event.
     pub fn write(&mut self, frame: &Frame) -> Vec<RollingEvent> {
         let mut events = Vec::new();
-        if self.stream.is_none() {
+        let Some(stream) = &self.stream else {
             self.state.frames_skipped += 1;
             return events;
+        };
+        // A frame of another format (a camera reconnected with other settings, its status
+        // not here yet): a new segment for the new stream, rather than a failed write.
+        let (f, s) = (&frame.format, &stream.format);
+        if (f.fourcc, f.width, f.height) != (s.fourcc, s.width, s.height) {
+            let next = StreamInfo {
+                format: frame.format,
+                ..stream.clone()
+            };
+            events.extend(self.set_stream(&next));
         }
         if self.state.stopped.is_some() {
             match self.try_resume(frame) {
@@ -679,6 +689,35 @@ mod tests {
         assert_eq!(left[2], "other-20190101T000000Z-0001.mcap");
         assert_eq!(rec.state().segments_deleted, 2);
         assert_eq!(readable(&dir.path().join(&left[1])), 3);
+    }
+
+    #[test]
+    fn a_frame_of_another_format_starts_a_new_segment() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut rec = RollingRecorder::new(RollingConfig::new(dir.path()), "cam").unwrap();
+        let (stream, first) = frames(3, 1_000_000);
+        rec.set_stream(&stream);
+        let spec: SourceSpec = "pattern:GREY:32x24@30".parse().unwrap();
+        let mut src = open(&spec, &OpenOptions::default()).unwrap();
+        src.start().unwrap();
+        let pool = FramePool::new(4);
+        let other = src.next_frame(&pool, Duration::from_secs(1)).unwrap();
+        for f in &first {
+            assert!(rec.write(f).is_empty());
+        }
+        let events = rec.write(&other);
+        assert!(
+            matches!(events.as_slice(), [RollingEvent::Closed { frames: 3, .. }]),
+            "{events:?}"
+        );
+        rec.finish();
+        assert_eq!(rec.state().stopped, None);
+        let counts: Vec<u64> = rec
+            .segment_files()
+            .iter()
+            .map(|(p, _)| readable(p))
+            .collect();
+        assert_eq!(counts, [3, 1]);
     }
 
     #[test]
