@@ -646,6 +646,18 @@ mod tests {
         let counts: Vec<u64> = files.iter().map(|(p, _)| readable(p)).collect();
         assert_eq!(counts, [10, 10, 10, 5]);
         assert_eq!(rec.state().frames_written, 35);
+        // Named by the wall clock, not by the frames' arrival stamps (1970 here, and a
+        // looping replay's repeat): the budget deletes in name order.
+        let now = utc_stamp(
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .unwrap()
+                .as_secs(),
+        );
+        for (p, _) in &files {
+            let name = p.file_name().unwrap().to_string_lossy();
+            assert_eq!(&name[4..8], &now[..4], "{name}");
+        }
     }
 
     #[test]
