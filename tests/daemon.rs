@@ -717,3 +717,62 @@ fn corrupt_frames_do_not_stop_the_daemon() {
     assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
     assert!(!d.log().contains("panicked"), "{}", d.log());
 }
+
+/// PNG snapshots: the views of every N-th frame as complete PNG files, only the views
+/// asked for; a view that the camera's set lacks is a --check error naming it.
+#[test]
+fn snapshots_write_whole_pngs_of_the_views_asked_for() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(dir.path(), &recording(), None, TWO_VIEWS);
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let with = |views: &str| {
+        text.replace(
+            "record: None,",
+            &format!("record: None,\n        snapshots: Some((dir: \"snap\", every: 2, views: Some([{views}]))),"),
+        )
+    };
+    std::fs::write(&cfg, with("\"nope\"")).unwrap();
+    let (ok, out) = check(&cfg);
+    assert!(!ok, "{out}");
+    assert!(
+        out.contains("camera 'cam': snapshots.views") && out.contains("\"nope\""),
+        "{out}"
+    );
+    std::fs::write(&cfg, with("\"small\"")).unwrap();
+    let (ok, out) = check(&cfg);
+    assert!(ok, "{out}");
+    let mut d = Daemon::start(dir.path(), &cfg, &[], None);
+    d.wait_for("READY=1", |m, _| count(m, "READY=1") == 1);
+    let snap = dir.path().join("snap");
+    let deadline = Instant::now() + WAIT;
+    let pngs = loop {
+        let names: Vec<String> = std::fs::read_dir(&snap)
+            .map(|r| {
+                r.filter_map(|e| e.ok())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        if names.iter().filter(|n| n.ends_with(".png")).count() >= 3 || Instant::now() > deadline {
+            break names;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
+    let done: Vec<&String> = pngs.iter().filter(|n| n.ends_with(".png")).collect();
+    assert!(done.len() >= 3, "{pngs:?}\n{}", d.log());
+    for name in done {
+        assert!(
+            name.starts_with("small-"),
+            "{name}: only the view asked for"
+        );
+        let seq: u64 = name
+            .trim_start_matches("small-")
+            .trim_end_matches(".png")
+            .parse()
+            .unwrap();
+        assert_eq!(seq % 2, 0, "{name}: every second frame");
+        let bytes = std::fs::read(snap.join(name)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG"), "{name}");
+    }
+}

@@ -80,35 +80,13 @@ pub fn load_png(path: &Path) -> Result<Image> {
     out.with_context(|| format!("image {} has an unusable size", path.display()))
 }
 
-/// Write an image as PNG, creating the parent directory.
+/// Write an image as PNG, creating the parent directory (through a temporary file renamed
+/// at the end: [`fovea::pipeline::save_png`]).
 pub fn save_png(img: &Image, path: &Path) -> Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
-    let (w, h) = (img.width as u32, img.height as u32);
-    let color = match img.kind {
-        PixelKind::Gray8 => image::ColorType::L8,
-        PixelKind::Rgb8 => image::ColorType::Rgb8,
-    };
-    if img.data.len() != img.width * img.height * img.kind.channels() {
-        bail!("internal: image buffer size does not match {w}×{h}");
-    }
-    // Through a temporary name in the same directory, renamed at the end: a full disk (or
-    // any failed write) never leaves a truncated PNG under the real name.
-    let name = path
-        .file_name()
-        .map_or_else(|| "image".into(), |n| n.to_string_lossy().into_owned());
-    let part = path.with_file_name(format!(".{name}.{}.part", std::process::id()));
-    if let Err(e) =
-        image::save_buffer_with_format(&part, &img.data, w, h, color, image::ImageFormat::Png)
-    {
-        let _ = std::fs::remove_file(&part);
-        return Err(image_error("writing", path, e));
-    }
-    std::fs::rename(&part, path).with_context(|| {
-        let _ = std::fs::remove_file(&part);
-        format!("renaming the finished PNG onto {}", path.display())
-    })
+    Ok(fovea::pipeline::save_png(img, path)?)
 }
 
 #[cfg(test)]

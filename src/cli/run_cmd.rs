@@ -1,15 +1,11 @@
 //! `fovea run`: the driver as its users meet it — capture, views, statistics.
 
 use super::camera_args::CameraArgs;
-use super::image_io::save_png;
 use super::views_cmd::{load_config, parse_interp};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
-use fovea::pipeline::{
-    Event, Pipeline, RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status,
-    ViewFilter,
-};
+use fovea::pipeline::{Event, Pipeline, PngSink, RecorderSink, Stats, Status};
 use fovea::record::RecorderOptions;
 use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::{Pacing, ReplaySource};
@@ -107,58 +103,6 @@ fn default_source() -> Result<SourceSpec> {
         rec.display()
     );
     Ok(SourceSpec::Replay(rec))
-}
-
-/// `--out-dir`: every view of every N-th frame as a PNG, written under a temporary name
-/// and renamed, so a full disk never leaves a truncated PNG behind.
-struct PngSink {
-    dir: PathBuf,
-    every: u64,
-    written: u64,
-}
-
-impl Sink for PngSink {
-    fn name(&self) -> &str {
-        "png"
-    }
-
-    fn wants(&self) -> SinkInput {
-        SinkInput::views(ViewFilter::All, 64)
-    }
-
-    fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
-        let SinkItem::View(view) = item else {
-            return Ok(());
-        };
-        if view.sequence % self.every.max(1) != 0 {
-            return Ok(());
-        }
-        // View names are checked to be plain file names when the view set is built.
-        let name = format!("{}-{:06}.png", view.view, view.sequence);
-        let tmp = self.dir.join(format!(".{name}.partial.png"));
-        let path = self.dir.join(&name);
-        if let Err(e) = save_png(&view.image, &tmp) {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(SinkError::Other(format!("{e:#}")));
-        }
-        std::fs::rename(&tmp, &path).map_err(|source| {
-            let _ = std::fs::remove_file(&tmp);
-            SinkError::Io {
-                path: path.clone(),
-                op: "rename a PNG into place as",
-                source,
-            }
-        })?;
-        self.written += 1;
-        Ok(())
-    }
-
-    fn finish(&mut self) -> Result<SinkReport, SinkError> {
-        Ok(SinkReport {
-            kept: self.written,
-            summary: format!("wrote {} PNG views to {}", self.written, self.dir.display()),
-        })
-    }
 }
 
 /// The calibration `fovea run` uses and why.
@@ -286,11 +230,7 @@ pub fn run(args: RunArgs) -> Result<()> {
     }
     if let Some(dir) = &args.out_dir {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        builder = builder.sink(Box::new(PngSink {
-            dir: dir.clone(),
-            every: args.every,
-            written: 0,
-        }));
+        builder = builder.sink(Box::new(PngSink::new(dir, args.every)));
     }
     // Status only (no views): the sinks take the frames.
     let sub = builder.subscribe(Some(&[]), 64);

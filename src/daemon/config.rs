@@ -90,6 +90,31 @@ pub struct CameraConfig {
     /// Rolling recording of the raw frames.
     #[serde(default)]
     pub record: Option<RollingConfig>,
+    /// PNG snapshots of the views: for a look at what the camera sees, not a recording.
+    #[serde(default)]
+    pub snapshots: Option<SnapshotConfig>,
+}
+
+/// PNG snapshots of a camera's views (`snapshots: Some((dir: "/var/lib/fovea/snapshots",
+/// every: 300))`): the views of every `every`-th frame as `DIR/VIEW-SEQUENCE.png`, each
+/// written whole or not at all. Nothing deletes old ones: point `dir` at a place that is
+/// cleaned (e.g. a tmpfs) or keep `every` large.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SnapshotConfig {
+    /// Directory, created at start (relative to the config file's directory).
+    pub dir: PathBuf,
+    /// One frame in this many (by sequence number), 1..=1_000_000; default 300 (10 s at
+    /// 30 fps).
+    #[serde(default = "default_snapshot_every")]
+    pub every: u64,
+    /// Only these views; `None`: all of them.
+    #[serde(default)]
+    pub views: Option<Vec<String>>,
+}
+
+fn default_snapshot_every() -> u64 {
+    300
 }
 
 fn default_log_level() -> String {
@@ -401,6 +426,16 @@ pub fn check(
                 cam.interp
             ),
         })?;
+        if let Some(snap) = &cam.snapshots {
+            if !(1..=1_000_000).contains(&snap.every) {
+                return Err(DaemonConfigError::Invalid {
+                    path: path.to_path_buf(),
+                    line: locate(&text, Some(&camera), "every"),
+                    field: format!("camera '{camera}': snapshots.every"),
+                    problem: "must be 1 ..= 1000000 (one frame in this many)".into(),
+                });
+            }
+        }
         if let Some(rec) = &cam.record {
             if let Err((field, expected)) = rec.check() {
                 return Err(DaemonConfigError::Invalid {
@@ -448,13 +483,27 @@ pub fn check(
             ..ViewSetOptions::default()
         };
         let (w, h) = (calibration.file().width, calibration.file().height);
-        ViewSet::build(&calibration, &views, w, h, options).map_err(|source| {
+        let set = ViewSet::build(&calibration, &views, w, h, options).map_err(|source| {
             DaemonConfigError::ViewSet {
                 path: path.to_path_buf(),
                 camera: camera.clone(),
                 source: Box::new(source),
             }
         })?;
+        if let Some(names) = cam.snapshots.as_ref().and_then(|s| s.views.as_ref()) {
+            if let Some(unknown) = names.iter().find(|n| !set.contains(n)) {
+                let known: Vec<&str> = set.names().collect();
+                return Err(DaemonConfigError::Invalid {
+                    path: path.to_path_buf(),
+                    line: locate(&text, Some(&camera), "views"),
+                    field: format!("camera '{camera}': snapshots.views"),
+                    problem: format!(
+                        "no view named {unknown:?} in the camera's view set ({})",
+                        known.join(", ")
+                    ),
+                });
+            }
+        }
         cameras.push(CheckedCamera {
             config: cam.clone(),
             calibration,
@@ -531,6 +580,9 @@ fn resolve(cam: &mut CameraConfig, base: &Path) {
     }
     if let Some(rec) = &mut cam.record {
         rec.dir = resolve_path(&rec.dir, base);
+    }
+    if let Some(snap) = &mut cam.snapshots {
+        snap.dir = resolve_path(&snap.dir, base);
     }
 }
 

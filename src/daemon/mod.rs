@@ -48,7 +48,8 @@ pub use sink::{RollingSink, SharedRollingState};
 
 use crate::error::Chain;
 use crate::pipeline::{
-    Event, Pipeline, PipelineError, PipelineHandle, Stats, Status, Subscription, ViewSet,
+    Event, Pipeline, PipelineError, PipelineHandle, PngSink, Stats, Status, Subscription,
+    ViewFilter, ViewSet,
 };
 use crate::record::rolling::RollingState;
 use crate::source::replay::Pacing;
@@ -174,6 +175,7 @@ fn same_pipeline(a: &CameraConfig, b: &CameraConfig) -> bool {
         && a.replay_loop == b.replay_loop
         && a.realtime == b.realtime
         && a.record == b.record
+        && a.snapshots == b.snapshots
 }
 
 fn start_pipeline(
@@ -213,6 +215,13 @@ fn start_pipeline(
         let sink = RollingSink::new(rec.clone(), &cfg.name);
         recording = Some(sink.state());
         builder = builder.sink(Box::new(sink));
+    }
+    if let Some(snap) = &cfg.snapshots {
+        let views = match &snap.views {
+            Some(names) => ViewFilter::Only(names.clone()),
+            None => ViewFilter::All,
+        };
+        builder = builder.sink(Box::new(PngSink::new(&snap.dir, snap.every).views(views)));
     }
     // Status only: the supervisor follows the camera's state, not its pixels.
     let status = builder.subscribe(Some(&[]), 256);

@@ -63,6 +63,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+#[cfg(feature = "png")]
+mod png;
 mod process;
 mod publisher;
 mod ring;
@@ -70,6 +72,8 @@ mod sink;
 mod stats;
 mod viewset;
 
+#[cfg(feature = "png")]
+pub use png::{save_png, PngError, PngSink};
 pub use publisher::{SubscriberStats, Subscription};
 pub use sink::{
     RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, SinkStats, ViewFilter,
