@@ -1,6 +1,7 @@
 //! Chessboard detection (`fovea::calib::detect`): simulated WAF views with known corners,
 //! partial boards labelled consistently with the whole board, clear errors on images with
 //! no board, and no panic on any image. The full evaluation is `fovea bench detect`.
+#![cfg(feature = "detect")]
 
 use fovea::bench::detect::{load_gray, photo_sets, render_view, score, Found, Pose, View};
 use fovea::calib::detect::{detect_chessboard, DetectError, MAX_SIDE};

@@ -12,6 +12,7 @@
 //! depends on it.
 
 pub mod accuracy;
+#[cfg(feature = "detect")]
 pub mod detect;
 #[cfg(feature = "opencv")]
 mod opencv;

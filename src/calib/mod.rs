@@ -28,6 +28,7 @@
 //! (module [`reference`]) turns that into a file: beside the recording, as given, or a
 //! bundled data file.
 
+#[cfg(feature = "detect")]
 pub mod detect;
 pub mod reference;
 pub mod ron_error;
