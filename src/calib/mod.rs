@@ -1,7 +1,8 @@
 //! The calibration file: a WAF camera's sensor, optical centre and lens polynomial.
 //!
-//! This module loads and validates calibration files only; target detection and the fit
-//! that produces them come later. A file is RON with unknown fields rejected:
+//! This module loads, validates and writes calibration files; [`fit`] produces them from
+//! the labelled corners of a chessboard ([`target`]). A file is RON with unknown fields
+//! rejected:
 //!
 //! ```ron
 //! Calibration(
@@ -13,6 +14,12 @@
 //!     pixel_aspect: 1.0,                 // optional: pixel width / pixel height
 //! )
 //! ```
+//!
+//! A fitted file also carries `fit: Some((...))`, its [`FitQuality`]: the target, views
+//! and corners used, the RMS, how θmax was chosen ([`ThetaMaxRule`]), the coefficients in
+//! pixels before normalisation (the explicit scale: `a = (k3, k2, k1) / rmax_px` with
+//! `rmax_px = r_px(θmax)`), and every parameter's standard deviation. It is optional, so
+//! hand-written and older files load unchanged; it is informative and not used by views.
 //!
 //! Every error names the file, the line and the field: syntax errors carry RON's position;
 //! a value that parses but is invalid (a folding polynomial, a centre off the sensor, a
@@ -28,6 +35,7 @@
 //! (module [`reference`]) turns that into a file: beside the recording, as given, or a
 //! bundled data file.
 
+pub mod fit;
 pub mod reference;
 pub mod ron_error;
 pub mod target;
@@ -78,6 +86,65 @@ pub struct CalibrationFile {
     /// Pixel width over pixel height; 1 (square pixels) when omitted.
     #[serde(default = "one")]
     pub pixel_aspect: f64,
+    /// How a fitted calibration was obtained and how good it is; absent in hand-written
+    /// files.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fit: Option<FitQuality>,
+}
+
+/// How θmax of a fitted calibration was chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ThetaMaxRule {
+    /// The largest field angle at which a used corner was seen: the polynomial is not
+    /// extrapolated beyond the data.
+    LargestCornerAngle,
+}
+
+/// Standard deviations of the fitted parameters (0 for a parameter held fixed).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParameterStd {
+    /// Of k1, pixels / rad.
+    pub k1: f64,
+    /// Of k2, pixels / rad².
+    pub k2: f64,
+    /// Of k3, pixels / rad³.
+    pub k3: f64,
+    /// Of cx, pixels.
+    pub cx: f64,
+    /// Of cy, pixels.
+    pub cy: f64,
+    /// Of the pixel aspect.
+    pub pixel_aspect: f64,
+    /// The largest standard deviation of `r_px(θ)` over `[0, θmax]`, pixels.
+    pub r_px_max: f64,
+}
+
+/// The quality figures of a fitted calibration, written with it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FitQuality {
+    /// The target, as given (`chessboard:9x6:25`).
+    pub target: String,
+    /// Views used in the final fit.
+    pub views_used: usize,
+    /// Views given but not used (no board, too few corners, outliers).
+    pub views_dropped: usize,
+    /// Corners used (N).
+    pub corners: usize,
+    /// Parameters fitted (P): intrinsics and six per view.
+    pub parameters: usize,
+    /// RMS reprojection error √(Σ|e|²/N) over the used corners, pixels.
+    pub rms_px: f64,
+    /// How θmax was chosen.
+    pub theta_max_rule: ThetaMaxRule,
+    /// The fitted `(k1, k2, k3)` of `r_px = k1 θ + k2 θ² + k3 θ³`, pixels: the scale the
+    /// normalised `a` and `rmax_px` are derived from.
+    pub k_px: [f64; 3],
+    /// Standard deviations.
+    pub std: ParameterStd,
+    /// Whether the pixel aspect was held at 1.
+    pub aspect_fixed: bool,
 }
 
 /// A validated calibration: the file's values and the camera they describe.
@@ -309,9 +376,31 @@ impl Calibration {
             theta_max_deg: intrinsics.theta_max.to_degrees(),
             a: [k3, k2, k1].map(|k| k / rmax_px),
             pixel_aspect: intrinsics.pixel_aspect,
+            fit: None,
         };
         let origin = PathBuf::from(format!("<fit: {description}>"));
         Self::validate(file, "", &origin)
+    }
+
+    /// The same calibration with its fit's quality figures (informative: they change
+    /// nothing the views use).
+    pub fn with_fit_quality(mut self, quality: FitQuality) -> Calibration {
+        self.file.fit = Some(quality);
+        self
+    }
+
+    /// The file's text (RON), as [`Calibration::load`] reads it back: every number in
+    /// full precision.
+    pub fn to_ron(&self) -> String {
+        let config = ron::ser::PrettyConfig::new()
+            .depth_limit(3)
+            .struct_names(true);
+        let body = ron::ser::to_string_pretty(&self.file, config)
+            .unwrap_or_else(|e| format!("// cannot serialise the calibration: {e}"));
+        format!(
+            "// fovea calibration: the WAF camera model r_px = rmax_px · (a0 θ³ + a1 θ² + a2 θ)\n\
+             // (θ in radians) about the optical centre (cx, cy); see `fovea calibrate --check`.\n{body}\n"
+        )
     }
 
     /// The values as written.
