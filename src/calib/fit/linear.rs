@@ -123,11 +123,21 @@ fn step2(
     scale: f64,
 ) -> Option<(Vec<f64>, f64)> {
     let n_views = views.len();
-    let rows: usize = views.iter().map(|v| 2 * v.board.len()).sum();
     let cols = 4 + n_views;
-    let mut m = DMatrix::<f64>::zeros(rows, cols);
-    let mut rhs = DVector::<f64>::zeros(rows);
-    let mut row = 0;
+    // Normal equations, accumulated row by row: the unknowns are few (4 + views), the
+    // rows many, and every column is O(1) in scaled coordinates.
+    let mut ata = DMatrix::<f64>::zeros(cols, cols);
+    let mut atb = DVector::<f64>::zeros(cols);
+    let mut btb = 0.0;
+    let mut add = |entries: &[(usize, f64)], rhs: f64| {
+        for &(i, a) in entries {
+            for &(j, b) in entries {
+                ata[(i, j)] += a * b;
+            }
+            atb[i] += a * rhs;
+        }
+        btb += rhs * rhs;
+    };
     for (j, (view, pose)) in views.iter().zip(poses).enumerate() {
         for (p, q) in view.board.iter().zip(&view.pixels) {
             let (u, v) = ((q.x - centre.x) / scale, (q.y - centre.y) / scale);
@@ -138,23 +148,34 @@ fn step2(
             let c = pc.z;
             let powers = [1.0, rho * rho, rho * rho * rho, rho * rho * rho * rho];
             // v (C + t3) − g(ρ) B = 0
-            for (k, pw) in powers.iter().enumerate() {
-                m[(row, k)] = -b * pw;
-            }
-            m[(row, 4 + j)] = v;
-            rhs[row] = -v * c;
+            add(
+                &[
+                    (0, -b * powers[0]),
+                    (1, -b * powers[1]),
+                    (2, -b * powers[2]),
+                    (3, -b * powers[3]),
+                    (4 + j, v),
+                ],
+                -v * c,
+            );
             // g(ρ) A − u (C + t3) = 0
-            for (k, pw) in powers.iter().enumerate() {
-                m[(row + 1, k)] = a * pw;
-            }
-            m[(row + 1, 4 + j)] = -u;
-            rhs[row + 1] = u * c;
-            row += 2;
+            add(
+                &[
+                    (0, a * powers[0]),
+                    (1, a * powers[1]),
+                    (2, a * powers[2]),
+                    (3, a * powers[3]),
+                    (4 + j, -u),
+                ],
+                u * c,
+            );
         }
     }
-    let svd = m.clone().svd(true, true);
-    let x = svd.solve(&rhs, 1e-12).ok()?;
-    let residual = (&m * &x - &rhs).norm();
+    let x = ata.clone().svd(true, true).solve(&atb, 1e-14).ok()?;
+    // |A x − b|² = xᵀAᵀAx − 2 xᵀAᵀb + bᵀb
+    let residual = ((&x.transpose() * &ata * &x)[(0, 0)] - 2.0 * x.dot(&atb) + btb)
+        .max(0.0)
+        .sqrt();
     if !residual.is_finite() || x[0] <= 0.0 {
         return None;
     }

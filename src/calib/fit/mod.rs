@@ -521,13 +521,6 @@ pub fn calibrate(
     if blocks.len() < min_views {
         return Err(too_few(blocks.len(), &reports));
     }
-    let spread = tilt_spread_deg(&poses);
-    if spread < options.min_tilt_spread_deg {
-        return Err(FitError::ParallelBoards {
-            spread_deg: spread,
-            needed_deg: options.min_tilt_spread_deg,
-        });
-    }
     let mut start = init.intrinsics;
     let mut free = [true; 6];
     if options.fix_aspect {
@@ -563,6 +556,15 @@ pub fn calibrate(
             problem = remove_block(problem, b);
             ids.remove(b);
         }
+    }
+    // Parallel boards first: a fit on them may "converge" to a scale the data do not fix.
+    let final_poses: Vec<Pose> = (0..problem.blocks.len()).map(|b| problem.pose(b)).collect();
+    let spread = tilt_spread_deg(&final_poses);
+    if spread < options.min_tilt_spread_deg {
+        return Err(FitError::ParallelBoards {
+            spread_deg: spread,
+            needed_deg: options.min_tilt_spread_deg,
+        });
     }
     let errors = problem.errors();
     let all: Vec<Option<DVec2>> = errors.iter().flatten().copied().collect();
@@ -701,7 +703,7 @@ pub fn evaluate(
     calibration: &Calibration,
     board: &Chessboard,
     views: &[ViewCorners],
-    huber_px: f64,
+    options: &FitOptions,
 ) -> Result<(f64, Vec<Option<f64>>), FitError> {
     let camera = calibration.camera();
     let mut intrinsics = camera
@@ -713,6 +715,10 @@ pub fn evaluate(
     let mut poses = Vec::new();
     let mut ids = Vec::new();
     for (i, v) in views.iter().enumerate() {
+        // The fit's rule for a usable view.
+        if v.detection.corners.len() < options.min_corners.max(6) {
+            continue;
+        }
         let Ok(d) = view_data(board, &v.detection) else {
             continue;
         };
@@ -740,7 +746,7 @@ pub fn evaluate(
         return Err(FitError::NoBoard { views: views.len() });
     }
     let problem = Problem::new(blocks, [false; 6], &intrinsics, &poses);
-    let (problem, _, _) = solve(problem, huber_px);
+    let (problem, _, _) = solve(problem, options.huber_px);
     let errors = problem.errors();
     for (b, &i) in ids.iter().enumerate() {
         per_view[i] = rms(&errors[b]);
@@ -783,6 +789,7 @@ mod tests {
             Placement::Spread {
                 reach: 1.05,
                 max_tilt_deg: 40.0,
+                board_fraction: 0.35,
             },
             0.0,
             1,

@@ -18,13 +18,15 @@ use rand_distr::{Distribution, Normal};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Placement {
     /// Board centres spread over the whole field (out to `reach` × θmax), tilted up to
-    /// `max_tilt_deg` about the board's own axes, at distances giving a board of about a
-    /// sixth of the field.
+    /// `max_tilt_deg` about the board's own axes, at distances where the board's diagonal
+    /// spans about `board_fraction` × θmax (varied by ±25 %).
     Spread {
         /// Fraction of θmax the board centres reach (above 1: partly outside the field).
         reach: f64,
         /// Largest tilt, degrees.
         max_tilt_deg: f64,
+        /// The board's angular size over θmax.
+        board_fraction: f64,
     },
     /// Every board parallel to the sensor at `distance_mm`, shifted sideways (a
     /// degenerate set).
@@ -72,15 +74,15 @@ pub fn views(
             Placement::Spread {
                 reach,
                 max_tilt_deg,
+                board_fraction,
             } => {
                 // Field angles spread evenly in θ², azimuths by the golden angle: the
                 // whole disc covered, centre and edge alike.
                 let f = (v as f64 + 0.5) / count as f64;
                 let theta = reach * theta_max * f.sqrt();
                 let phi = v as f64 * 2.399_963_229_728_653;
-                // A board of about a sixth of the field at any angle.
-                let distance =
-                    diagonal / (2.0 * (theta_max / 6.0).tan()) * rng.random_range(0.8..1.25);
+                let distance = diagonal / (2.0 * (theta_max * board_fraction / 2.0).tan())
+                    * rng.random_range(0.8..1.25);
                 let centre = ray(theta.min(1.5), phi) * distance;
                 // Facing the camera (board z along the viewing ray), then tilted.
                 let facing = DQuat::from_rotation_arc(DVec3::Z, ray(theta.min(1.5), phi));
