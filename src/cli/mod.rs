@@ -9,6 +9,8 @@ use std::process::ExitCode;
 mod bench_cmd;
 mod bench_pipeline;
 mod bench_plot;
+mod calibrate_cmd;
+mod calibrate_report;
 mod camera_args;
 mod devices_cmd;
 mod flow_cmd;
@@ -63,6 +65,9 @@ enum Command {
     /// Inspect or export MCAP recordings.
     #[command(subcommand)]
     Recording(recording_cmd::RecordingCommand),
+    /// Calibrate a WAF camera from chessboard views (photos, a recording or a source), or
+    /// check a calibration file.
+    Calibrate(calibrate_cmd::CalibrateArgs),
 }
 
 /// Run the command line; the process's exit code.
@@ -88,6 +93,7 @@ pub fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(args),
         Command::Simulate(args) => sim_cmd::run(args),
         Command::Recording(cmd) => recording_cmd::run(cmd),
+        Command::Calibrate(args) => calibrate_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
