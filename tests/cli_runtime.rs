@@ -1,13 +1,12 @@
 //! The `fovea` binary at run time: bundled data found wherever the binary is (no path
 //! compiled in), each cause of an error printed once, and stdout closed or full.
 
+mod common;
+use common::*;
+
 use std::os::fd::{FromRawFd, OwnedFd};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
 
 /// A copy of the binary in `dir/bin/fovea`, as if installed or copied to a robot.
 fn copied_binary(dir: &Path) -> PathBuf {
@@ -192,4 +191,63 @@ fn bench_accuracy_refuses_an_unknown_view_name_and_lists_the_known_ones() {
         err.contains("no view named 'nope': the view set has whole, fovea, parafovea, polar, rf"),
         "{err}"
     );
+}
+
+// Issue 16's leftover: `fovea run --record` from a replay copied the replayed recording's
+// calibration reference ("cam.ron", relative to *that* recording), so the new recording
+// named a file that is not beside it and could not be replayed.
+#[test]
+fn a_recording_made_from_a_replay_names_the_calibration_it_was_made_with() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    std::fs::create_dir_all(&a).unwrap();
+    std::fs::create_dir_all(&b).unwrap();
+    std::fs::copy(repo("calib/example-waf.ron"), a.join("cam.ron")).unwrap();
+    let first = a.join("first.mcap");
+    fovea()
+        .args([
+            "record",
+            "--calibration",
+            "cam.ron",
+            "--frames",
+            "4",
+            "--source",
+        ])
+        .arg(format!(
+            "replay:{}",
+            repo("recordings/sim-waf-checkerboard-640x480.mcap").display()
+        ))
+        .arg("-o")
+        .arg(&first)
+        .assert()
+        .success();
+    let second = b.join("second.mcap");
+    fovea()
+        .current_dir(dir.path())
+        .args(["run", "--pace", "fast", "--source"])
+        .arg(format!("replay:{}", first.display()))
+        .arg("--record")
+        .arg(&second)
+        .assert()
+        .success();
+    let info = fovea()
+        .args(["recording", "info", "--json"])
+        .arg(&second)
+        .ok_json();
+    let reference = info["streams"][0]["info"]["calibration"]
+        .as_str()
+        .unwrap_or_else(|| panic!("no calibration reference: {info}"))
+        .to_string();
+    assert_eq!(
+        Path::new(&reference),
+        std::fs::canonicalize(a.join("cam.ron")).unwrap(),
+        "{info}"
+    );
+    // And it replays from anywhere, finding that file.
+    let out = fovea()
+        .current_dir(&b)
+        .args(["run", "--pace", "fast", "--json", "--source"])
+        .arg(format!("replay:{}", second.display()))
+        .ok_json();
+    assert_eq!(out["frames_out"], 4, "{out}");
 }

@@ -36,6 +36,7 @@
 //! bundled data file.
 
 pub mod fit;
+pub mod detect;
 pub mod reference;
 pub mod ron_error;
 pub mod target;
@@ -43,7 +44,7 @@ pub mod target;
 use crate::io::{read_text_limited, ReadError, TEXT_FILE_LIMIT};
 use crate::model::{Camera, Lens, ModelError, RadialLens, WafIntrinsics, WafLens};
 use glam::DVec2;
-pub use reference::{resolve_reference, FoundBy, ResolvedReference};
+pub use reference::{reference_for, resolve_reference, FoundBy, ResolvedReference};
 use ron_error::{field_position, parse_error_position};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
