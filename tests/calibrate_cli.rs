@@ -4,21 +4,14 @@
 // A test crate: helpers outside #[test] functions may unwrap too.
 #![allow(clippy::unwrap_used)]
 
-use assert_cmd::Command;
+mod common;
+use common::*;
 use predicates::str::contains;
 use std::path::Path;
 
-fn fovea() -> Command {
-    Command::cargo_bin("fovea").unwrap()
-}
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
 #[test]
 fn check_validates_a_file_and_prints_its_figures() {
-    let calib = root().join("calib/example-waf.ron");
+    let calib = repo("calib/example-waf.ron");
     fovea()
         .args(["calibrate", "--check"])
         .arg(&calib)
@@ -27,13 +20,10 @@ fn check_validates_a_file_and_prints_its_figures() {
         .stdout(contains("valid"))
         .stdout(contains("θmax 60°"))
         .stdout(contains("no fit figures"));
-    let out = fovea()
+    let v = fovea()
         .args(["calibrate", "--json", "--check"])
         .arg(&calib)
-        .output()
-        .unwrap();
-    assert!(out.status.success());
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        .ok_json();
     assert_eq!(v["valid"], true);
     assert_eq!(v["calibration"]["width"], 1280);
     assert!(v["calibration"]["rmax_px"].as_f64().unwrap() > 400.0);
@@ -43,7 +33,7 @@ fn check_validates_a_file_and_prints_its_figures() {
 fn check_names_the_file_and_field_at_fault() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.ron");
-    let text = std::fs::read_to_string(root().join("calib/example-waf.ron")).unwrap();
+    let text = std::fs::read_to_string(repo("calib/example-waf.ron")).unwrap();
     std::fs::write(&bad, text.replace("cx: 640.0", "cx: 2000.0")).unwrap();
     fovea()
         .args(["calibrate", "--check"])

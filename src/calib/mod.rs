@@ -35,8 +35,8 @@
 //! (module [`reference`]) turns that into a file: beside the recording, as given, or a
 //! bundled data file.
 
-pub mod fit;
 pub mod detect;
+pub mod fit;
 pub mod reference;
 pub mod ron_error;
 pub mod target;

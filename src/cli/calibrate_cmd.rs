@@ -76,20 +76,10 @@ struct GreyView {
     gray: Vec<u8>,
 }
 
-/// The one place frames meet the chessboard detector.
+/// The one place frames meet the chessboard detector ([`fovea::calib::detect`]).
 fn detect(view: &GreyView, board: &Chessboard) -> Result<Detection, String> {
-    fovea_detect(&view.gray, view.width, view.height, board)
-}
-
-/// Until the detector (`calib::detect`) is merged: none. Replaced by
-/// `fovea::calib::detect::detect_chessboard(..).map_err(|e| e.to_string())`.
-fn fovea_detect(
-    _gray: &[u8],
-    _w: usize,
-    _h: usize,
-    _board: &Chessboard,
-) -> Result<Detection, String> {
-    Err("this build has no chessboard detector yet (calib::detect)".into())
+    fovea::calib::detect::detect_chessboard(&view.gray, view.width, view.height, board)
+        .map_err(|e| fovea::error::Chain(&e).to_string())
 }
 
 fn bar(len: u64, what: &str) -> ProgressBar {
@@ -217,7 +207,7 @@ fn gather(args: &CalibrateArgs, board: &Chessboard) -> Result<Gathered> {
             if rf.stream != 0 {
                 continue;
             }
-            if index % every == 0 {
+            if index.is_multiple_of(every) {
                 let v = frame_to_grey(&rf.frame, &mut decoder, format!("frame {index}"))?;
                 take(v, &mut views)?;
                 pb.inc(1);
@@ -242,7 +232,7 @@ fn gather(args: &CalibrateArgs, board: &Chessboard) -> Result<Gathered> {
             let frame = src
                 .next_frame(&pool, Duration::from_secs(5))
                 .with_context(|| format!("reading a frame from {spec}"))?;
-            if index % every == 0 {
+            if index.is_multiple_of(every) {
                 let v = frame_to_grey(&frame, &mut decoder, format!("frame {index}"))?;
                 take(v, &mut views)?;
                 pb.inc(1);
