@@ -10,6 +10,8 @@ mod bench_cmd;
 mod bench_detect;
 mod bench_pipeline;
 mod bench_plot;
+mod calibrate_cmd;
+mod calibrate_report;
 mod camera_args;
 #[cfg(feature = "daemon")]
 mod daemon_cmd;
@@ -70,6 +72,9 @@ enum Command {
     /// reload, rolling recording.
     #[cfg(feature = "daemon")]
     Daemon(daemon_cmd::DaemonArgs),
+    /// Calibrate a WAF camera from chessboard views (photos, a recording or a source), or
+    /// check a calibration file.
+    Calibrate(calibrate_cmd::CalibrateArgs),
 }
 
 /// Run the command line; the process's exit code.
@@ -104,6 +109,7 @@ pub fn main() -> ExitCode {
         Command::Recording(cmd) => recording_cmd::run(cmd),
         #[cfg(feature = "daemon")]
         Command::Daemon(args) => daemon_cmd::run(args),
+        Command::Calibrate(args) => calibrate_cmd::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
