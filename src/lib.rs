@@ -74,6 +74,8 @@
 //!   truncated and corrupt files.
 //! - [`sim`]: scenes, camera motion, exact rendering of targets, the ground truth of
 //!   simulated recordings ([`sim::GroundTruth`]) and the paper's optical-flow study.
+//! - [`attention`]: peripheral motion detection on the polar / RF views — the camera's
+//!   rotation and forward motion removed, motion events and one attention point per frame.
 //! - [`pipeline`]: the main entry point for embedding (above).
 //! - [`config`]: configuration files as library API — view sets, capture settings, any
 //!   RON config — and the choice of views by name (`--views whole,fovea`).
@@ -102,6 +104,7 @@
 // Library code reports errors; it does not unwrap (tests may).
 #![warn(clippy::unwrap_used)]
 
+pub mod attention;
 pub mod bench;
 pub mod calib;
 pub mod config;

@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 pub enum ExperimentCommand {
     /// Optical flow of the AdWAF model and the pinhole under the paper's camera motions.
     Flow(FlowArgs),
+    /// Peripheral motion detection and the attention point on simulated scenes, AdWAF
+    /// against pinhole, and the stage's cost.
+    Attention(super::attention_cmd::AttentionArgs),
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -51,7 +54,10 @@ struct JsonOut<'a> {
 }
 
 pub fn run(cmd: ExperimentCommand) -> Result<()> {
-    let ExperimentCommand::Flow(args) = cmd;
+    let args = match cmd {
+        ExperimentCommand::Flow(args) => args,
+        ExperimentCommand::Attention(args) => return super::attention_cmd::run(args),
+    };
     let motion = match args.motion {
         MotionArg::Lateral => FlowMotion::Lateral,
         MotionArg::Forward => FlowMotion::Forward,

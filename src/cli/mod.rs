@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use std::io::Write;
 use std::process::ExitCode;
 
+mod attention_cmd;
 mod bench_cmd;
 mod bench_pipeline;
 mod bench_plot;

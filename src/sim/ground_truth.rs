@@ -16,6 +16,10 @@
 //! | `effects` | the effects that ran, comma-separated, in order (`""` for none) |
 //! | `corners_px_json` | JSON: per delivered frame, every inner corner row by row, `[x, y]` in pixels or `null` where not seen |
 //! | `corners_note` | the same description in words, for a person reading the file |
+//! | `objects_deg_json` | only for a scene with moving objects: JSON, per delivered frame, every object's centre `[θ, φ]` in degrees or `null` where not in the field |
+//!
+//! A record without `objects_deg_json` (every file written before moving objects existed,
+//! and every scene without them) reads back with no objects.
 //!
 //! Pure data: no file or device is touched here (the recorder writes the map, the reader
 //! returns it).
@@ -36,6 +40,12 @@ pub struct GroundTruth {
     /// Per delivered frame, every inner checkerboard corner row by row: `[x, y]` in pixels
     /// (image frame, pixel centres at +0.5, rounded to 1e-4), `None` where it is not seen.
     pub corners_px: Vec<Vec<Option<[f64; 2]>>>,
+    /// Per delivered frame, the centre of every moving object of the scene in the scene's
+    /// order: field angles `[θ, φ]` in degrees (frame's camera coordinates, rounded to
+    /// 1e-6°), `None` where it is behind the camera or beyond θmax. Empty for a scene
+    /// without moving objects.
+    #[serde(default)]
+    pub objects_deg: Vec<Vec<Option<[f64; 2]>>>,
 }
 
 /// Why a metadata record is not a readable ground truth.
@@ -59,6 +69,14 @@ pub enum GroundTruthError {
     /// `corners_px_json` is not the expected JSON.
     #[error("ground truth corners_px_json is not a list of frames of [x, y] or null: {message}")]
     Corners {
+        /// What the JSON parser said.
+        message: String,
+    },
+    /// `objects_deg_json` is not the expected JSON.
+    #[error(
+        "ground truth objects_deg_json is not a list of frames of [theta, phi] or null: {message}"
+    )]
+    Objects {
         /// What the JSON parser said.
         message: String,
     },
@@ -91,11 +109,26 @@ impl GroundTruth {
                     .collect()
             })
             .collect();
+        let has_objects = !sim.scene().scene().objects.is_empty();
+        let objects_deg = if has_objects {
+            let round = |v: f64| (v.to_degrees() * 1e6).round() / 1e6;
+            (0..frames)
+                .map(|n| {
+                    sim.objects(sim.delivered(n))
+                        .iter()
+                        .map(|o| o.map(|a| [round(a.theta), round(a.phi)]))
+                        .collect()
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         GroundTruth {
             scene,
             scene_path,
             effects: sim.effects().iter().map(|e| e.to_string()).collect(),
             corners_px,
+            objects_deg,
         }
     }
 
@@ -105,14 +138,20 @@ impl GroundTruth {
             // A Vec of arrays of finite or non-finite f64 always serialises (non-finite
             // values become null, which the reader takes as "not seen").
             .unwrap_or_else(|_| "[]".into());
-        BTreeMap::from([
+        let mut map = BTreeMap::from([
             ("schema_version".into(), Self::SCHEMA_VERSION.into()),
             ("scene".into(), self.scene.clone()),
             ("scene_path".into(), self.scene_path.clone()),
             ("effects".into(), self.effects.join(",")),
             ("corners_px_json".into(), corners),
             ("corners_note".into(), NOTE.into()),
-        ])
+        ]);
+        if !self.objects_deg.is_empty() {
+            // As the corners: always serialises, a non-finite angle becoming null.
+            let objects = serde_json::to_string(&self.objects_deg).unwrap_or_else(|_| "[]".into());
+            map.insert("objects_deg_json".into(), objects);
+        }
+        map
     }
 
     /// Read the record's map back.
@@ -131,7 +170,14 @@ impl GroundTruth {
                 message: e.to_string(),
             }
         })?;
+        let objects_deg = match map.get("objects_deg_json") {
+            None => Vec::new(),
+            Some(json) => serde_json::from_str(json).map_err(|e| GroundTruthError::Objects {
+                message: e.to_string(),
+            })?,
+        };
         Ok(GroundTruth {
+            objects_deg,
             scene: get("scene")?.clone(),
             scene_path: get("scene_path")?.clone(),
             effects: effects
@@ -166,7 +212,26 @@ mod tests {
             scene_path: "tests/scenes/x.ron".into(),
             effects: vec!["Noise".into(), "Mjpeg".into()],
             corners_px: vec![vec![Some([1.5, 2.25]), None], vec![None, Some([3.0, 4.0])]],
+            objects_deg: Vec::new(),
         }
+    }
+
+    #[test]
+    fn moving_objects_round_trip_and_are_absent_without_them() {
+        let t = GroundTruth {
+            objects_deg: vec![vec![Some([40.0, -12.5])], vec![None]],
+            ..truth()
+        };
+        let map = t.to_metadata();
+        assert_eq!(map["objects_deg_json"], "[[[40.0,-12.5]],[null]]");
+        assert_eq!(GroundTruth::from_metadata(&map).unwrap(), t);
+        assert!(!truth().to_metadata().contains_key("objects_deg_json"));
+        let mut bad = map;
+        bad.insert("objects_deg_json".into(), "{".into());
+        assert!(matches!(
+            GroundTruth::from_metadata(&bad),
+            Err(GroundTruthError::Objects { .. })
+        ));
     }
 
     #[test]

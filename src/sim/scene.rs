@@ -56,6 +56,69 @@ pub struct Scene {
     /// Intensity (0–1) of what is not the target.
     #[serde(default = "default_background")]
     pub background: f64,
+    /// Objects with their own motion, drawn in front of the target (none unless the scene
+    /// lists them); the simulator reports their field angles per frame as ground truth.
+    #[serde(default)]
+    pub objects: Vec<MovingObject>,
+}
+
+/// Most moving objects a scene may list.
+pub const MAX_OBJECTS: usize = 16;
+
+/// An independently moving object: a square checkerboard patch facing the first frame's
+/// optical axis (its plane is perpendicular to z), drawn in front of the target, moving by
+/// `velocity` every frame whatever the camera does.
+///
+/// ```ron
+/// objects: [(at_deg: (40.0, 0.0), distance: 80.0, size: 12.0, square: 3.0, velocity: (0.0, 1.5, 0.0))],
+/// ```
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MovingObject {
+    /// Field angles (θ, φ) of the patch's centre in the first frame, degrees (φ from +x
+    /// towards +y, as the image frame's azimuth).
+    pub at_deg: (f64, f64),
+    /// Distance of the centre from the camera in the first frame, along its ray, scene units.
+    pub distance: f64,
+    /// Side of the square patch, scene units.
+    pub size: f64,
+    /// Side of its checkerboard squares, scene units.
+    pub square: f64,
+    /// Displacement per frame in first-frame camera coordinates (x right, y down, z
+    /// forward), scene units.
+    #[serde(default)]
+    pub velocity: (f64, f64, f64),
+}
+
+impl MovingObject {
+    /// The patch centre in frame `t` (frames, fractional for motion blur), first-frame
+    /// camera coordinates.
+    pub fn centre(&self, t: f64) -> DVec3 {
+        let (theta, phi) = (self.at_deg.0.to_radians(), self.at_deg.1.to_radians());
+        let v = DVec3::new(self.velocity.0, self.velocity.1, self.velocity.2);
+        crate::model::camera::ray(theta, phi) * self.distance + v * t
+    }
+
+    /// Where a ray (first-frame coordinates) meets the patch at time `t`: the distance
+    /// along the ray and the patch's intensity there; `None` when it misses.
+    pub fn hit(&self, t: f64, origin: DVec3, dir: DVec3) -> Option<(f64, f64)> {
+        let c = self.centre(t);
+        if dir.z.abs() < 1e-15 {
+            return None;
+        }
+        let s = (c.z - origin.z) / dir.z;
+        if s <= 0.0 {
+            return None;
+        }
+        let p = origin + s * dir - c;
+        let half = self.size / 2.0;
+        (p.x.abs() <= half && p.y.abs() <= half).then(|| {
+            let board = Checkerboard {
+                square: self.square,
+            };
+            (s, board.value(p.x + half, p.y + half))
+        })
+    }
 }
 
 fn default_supersample() -> usize {
@@ -559,6 +622,37 @@ impl Scene {
                 ));
             }
         }
+        if self.objects.len() > MAX_OBJECTS {
+            return Err(invalid(
+                "objects",
+                format!(
+                    "{} moving objects listed; at most {MAX_OBJECTS} are accepted",
+                    self.objects.len()
+                ),
+            ));
+        }
+        for (i, o) in self.objects.iter().enumerate() {
+            let problem = if !(0.0..89.0).contains(&o.at_deg.0) {
+                Some((
+                    "at_deg",
+                    "θ must be in [0°, 89°): the patch faces the optical axis",
+                ))
+            } else if o.distance <= 0.0 {
+                Some(("distance", "the distance must be positive"))
+            } else if o.size <= 0.0 || o.square <= 0.0 {
+                Some(("size", "size and square must be positive"))
+            } else if o.size / o.square > 1000.0 {
+                Some(("square", "at most 1000 squares across a patch"))
+            } else {
+                None
+            };
+            if let Some((field, message)) = problem {
+                return Err(invalid(
+                    field,
+                    format!("moving object {} ({o:?}): {message}", i + 1),
+                ));
+            }
+        }
         if let MotionSpec::Sequence(ms) = &self.motion {
             if ms.is_empty() {
                 return Err(invalid(
@@ -641,6 +735,18 @@ impl Scene {
             if let Some((x, y)) = center {
                 floats.extend([("center", *x), ("center", *y)]);
             }
+        }
+        for o in &self.objects {
+            floats.extend([
+                ("at_deg", o.at_deg.0),
+                ("at_deg", o.at_deg.1),
+                ("distance", o.distance),
+                ("size", o.size),
+                ("square", o.square),
+                ("velocity", o.velocity.0),
+                ("velocity", o.velocity.1),
+                ("velocity", o.velocity.2),
+            ]);
         }
         for e in &self.effects {
             match e {

@@ -63,6 +63,19 @@ pub struct SimFrame {
     pub jpeg: Option<Vec<u8>>,
     /// Checkerboard inner corners in this frame (pixels; `None` where not seen), row by row.
     pub corners: Vec<Option<DVec2>>,
+    /// The scene's moving objects in this frame, in the scene's order: field angles of
+    /// each patch's centre (see [`Simulator::objects`]).
+    pub objects: Vec<Option<ObjectAngles>>,
+}
+
+/// Where a moving object's centre is seen: its field angles in the frame's camera
+/// coordinates, radians (φ from +x towards +y, in (−π, π]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObjectAngles {
+    /// Incident angle θ.
+    pub theta: f64,
+    /// Azimuth φ.
+    pub phi: f64,
 }
 
 /// Renders a scene's frames.
@@ -154,13 +167,13 @@ impl Simulator {
         let (w, h) = (s.sensor.width as usize, s.sensor.height as usize);
         let pose = self.scene.pose(index);
         let mut img = match self.motion_blur {
-            None => self.geometry(&pose),
+            None => self.geometry(&pose, index as f64),
             Some((exposure, samples)) => {
                 let step = self.scene.step(index);
                 let mut acc = vec![0.0f32; w * h];
                 for j in 0..samples {
                     let f = exposure * (j as f64 + 0.5) / samples as f64;
-                    let instant = self.geometry(&step.fraction(f).compose(&pose));
+                    let instant = self.geometry(&step.fraction(f).compose(&pose), index as f64 + f);
                     acc.iter_mut().zip(&instant).for_each(|(a, v)| *a += v);
                 }
                 acc.iter_mut().for_each(|a| *a /= samples as f32);
@@ -207,7 +220,33 @@ impl Simulator {
             gray,
             jpeg,
             corners: self.corners(index),
+            objects: self.objects(index),
         }
+    }
+
+    /// Where the centres of the scene's moving objects are seen in frame `index`: field
+    /// angles in that frame's camera coordinates, `None` for one behind the camera or
+    /// beyond the lens's θmax. Follows from the scene alone: nothing is rendered.
+    pub fn objects(&self, index: u64) -> Vec<Option<ObjectAngles>> {
+        let pose = self.scene.pose(index);
+        let theta_max = self.scene.camera().theta_max();
+        self.scene
+            .scene()
+            .objects
+            .iter()
+            .map(|o| {
+                let p = pose.transform_point(o.centre(index as f64));
+                let n = p.length();
+                if n.is_nan() || n <= 0.0 {
+                    return None;
+                }
+                let theta = (p.z / n).clamp(-1.0, 1.0).acos();
+                (theta <= theta_max).then(|| ObjectAngles {
+                    theta,
+                    phi: p.y.atan2(p.x),
+                })
+            })
+            .collect()
     }
 
     /// Where the checkerboard's inner corners are seen in frame `index` (sub-pixel).
@@ -235,8 +274,8 @@ impl Simulator {
 
     /// Geometry only: the target's radiance (0–1) integrated over each pixel's footprint;
     /// samples outside the image circle get no light, rays that miss the target see the
-    /// background.
-    fn geometry(&self, frame_from_first: &Pose) -> Vec<f32> {
+    /// background; the moving objects (at time `t`, frames) are in front of the target.
+    fn geometry(&self, frame_from_first: &Pose, t: f64) -> Vec<f32> {
         let loaded = &self.scene;
         let s = loaded.scene();
         let (w, h) = (s.sensor.width as usize, s.sensor.height as usize);
@@ -245,6 +284,14 @@ impl Simulator {
         let sample = |u: f64, v: f64| {
             let dir = loaded.camera().unproject(DVec2::new(u, v)).ok()?;
             let d = first_from_frame.transform_direction(dir);
+            let nearest = s
+                .objects
+                .iter()
+                .filter_map(|o| o.hit(t, origin, d))
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            if let Some((_, value)) = nearest {
+                return Some([value]);
+            }
             Some([s
                 .geometry
                 .intersect(origin, d)

@@ -1,0 +1,1033 @@
+//! The stage itself: ego-motion estimation and removal, per-cell residual motion, events.
+//!
+//! Conventions: the *band* is the part of the grid the stage reads, the rows from the
+//! para-fovea's start outwards (every column); `cur` and `prev` hold it as `f32`. A point
+//! seen at band position `(x, y)` in this frame was, under the ego-motion alone, at
+//! `(x − Δφ/dφ, row of (u(y) − s))` in the previous one, with `u = ln tan θ` (tangential
+//! shift Δφ, scale s; [`EgoMotion`]). Columns wrap around (φ is periodic), rows do not.
+
+use super::{
+    AttentionConfig, AttentionError, AttentionFrame, AttentionPoint, CellMotion, EgoMotion,
+    MotionEvent, PolarGrid,
+};
+use crate::remap::{ImageRef, PixelKind};
+use std::f64::consts::{PI, TAU};
+
+/// A band cell's fit in one pass.
+#[derive(Debug, Clone, Copy, Default)]
+struct Fit {
+    /// Residual displacement (columns, rows) after the ego-motion, Lucas–Kanade.
+    dx: f64,
+    dy: f64,
+    /// Whether the cell has texture enough for the fit.
+    ok: bool,
+    residual: f32,
+    change: f32,
+}
+
+/// Which part of the field a row of cells is in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Zone {
+    Para,
+    Periphery,
+}
+
+/// The peripheral motion stage for one polar grid (see the [module docs](super)).
+#[derive(Debug, Clone)]
+pub struct Attention {
+    grid: PolarGrid,
+    config: AttentionConfig,
+    /// The working band's reduction of the view (1 or 2) and its azimuth step, radians.
+    k1: usize,
+    dphi: f64,
+    /// First grid row of the band, working band width and height.
+    y0: usize,
+    w: usize,
+    bh: usize,
+    /// Per band row: θ, u = ln tan θ, dθ per row.
+    theta: Vec<f64>,
+    u: Vec<f64>,
+    dtheta: Vec<f64>,
+    cur: Vec<f32>,
+    prev: Vec<f32>,
+    /// The 4×-reduced band (factor `k`) for the coarse search.
+    k: usize,
+    w2: usize,
+    h2: usize,
+    cur2: Vec<f32>,
+    prev2: Vec<f32>,
+    u2: Vec<f64>,
+    /// Source row in `prev` of every band row (NaN: outside), for the current scale.
+    src_row: Vec<f32>,
+    src_row2: Vec<f32>,
+    /// Cell bounds: band rows and columns.
+    cy: Vec<usize>,
+    cx: Vec<usize>,
+    zone: Vec<Zone>,
+    /// First cell row of the periphery.
+    first_periphery: usize,
+    fits: Vec<Fit>,
+    /// Per cell column of the current cell row: Lucas–Kanade sums and changes.
+    acc: Vec<[f32; 8]>,
+    /// One warped row of `prev`, and one row of gradients and residuals.
+    warped: Vec<f32>,
+    gx: Vec<f32>,
+    gy: Vec<f32>,
+    err: Vec<f32>,
+    /// Residual-change threshold of every periphery cell row (ring), grey levels.
+    row_tau: Vec<f64>,
+    cells: Vec<CellMotion>,
+    scratch: Vec<f64>,
+    labels: Vec<u32>,
+    stack: Vec<usize>,
+    members: Vec<usize>,
+    events: Vec<MotionEvent>,
+    event_members: Vec<(usize, usize)>,
+    ego: EgoMotion,
+    frames: u64,
+    attention: Option<AttentionPoint>,
+    threshold: f64,
+}
+
+fn setting(setting: &'static str, value: f64, constraint: &'static str) -> AttentionError {
+    AttentionError::Setting {
+        setting,
+        value,
+        constraint,
+    }
+}
+
+/// Bounds splitting `start..start + len` into chunks of at most `chunk`, as even as can be.
+fn bounds(start: usize, len: usize, chunk: usize) -> Vec<usize> {
+    let n = len.div_ceil(chunk.max(1)).max(1);
+    (0..=n).map(|i| start + i * len / n).collect()
+}
+
+fn wrap_pi(a: f64) -> f64 {
+    let a = a.rem_euclid(TAU);
+    if a > PI {
+        a - TAU
+    } else {
+        a
+    }
+}
+
+/// Sub-sample position of a minimum from three costs around it.
+fn parabola(a: f64, b: f64, c: f64) -> f64 {
+    let d = a - 2.0 * b + c;
+    if a.is_finite() && b.is_finite() && c.is_finite() && d > 1e-12 {
+        (0.5 * (a - c) / d).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
+/// Columns `xa..xa + out.len()` of row `ys` (fractional, in `[0, h − 1]`) of a
+/// band-shaped buffer moved right by `shift` columns (fractional, wrapping):
+/// `out[i] = buf(xa + i − shift, ys)`, bilinear.
+fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, out: &mut [f32]) {
+    let y0f = ys.floor();
+    let fy = ys - y0f;
+    let y0 = (y0f.max(0.0) as usize).min(h - 1);
+    let y1 = (y0 + 1).min(h - 1);
+    let (r0, r1) = (&buf[y0 * w..(y0 + 1) * w], &buf[y1 * w..(y1 + 1) * w]);
+    // x − shift = x + t, t = ⌊t⌋ + fx with 0 ≤ fx < 1.
+    let t = -shift;
+    let tf = t.floor();
+    let fx = (t - tf) as f32;
+    let offset = (tf as i64).rem_euclid(w as i64) as usize;
+    let (wa, wb) = ((1.0 - fx) * (1.0 - fy), fx * (1.0 - fy));
+    let (wc, wd) = ((1.0 - fx) * fy, fx * fy);
+    let mut x = xa;
+    let mut i = 0;
+    while i < out.len() {
+        let mut x0 = x + offset;
+        if x0 >= w {
+            x0 -= w;
+        }
+        // The run where x0 + 1 stays inside the row: no wrapping, vectorisable.
+        let run = (w - 1 - x0).min(out.len() - i);
+        if run > 0 {
+            let dst = &mut out[i..i + run];
+            let (a0, a1) = (&r0[x0..x0 + run], &r0[x0 + 1..x0 + 1 + run]);
+            let (b0, b1) = (&r1[x0..x0 + run], &r1[x0 + 1..x0 + 1 + run]);
+            for ((((o, p), q), u), v) in dst.iter_mut().zip(a0).zip(a1).zip(b0).zip(b1) {
+                *o = wa * p + wb * q + wc * u + wd * v;
+            }
+            i += run;
+            x += run;
+        } else {
+            // x0 is the last column: its right neighbour is column 0.
+            out[i] = wa * r0[x0] + wb * r0[0] + wc * r1[x0] + wd * r1[0];
+            i += 1;
+            x += 1;
+        }
+    }
+}
+
+impl Attention {
+    /// Build the stage for frames of `grid`'s layout; every buffer is allocated here.
+    pub fn new(grid: PolarGrid, config: &AttentionConfig) -> Result<Attention, AttentionError> {
+        let c = config;
+        let finite = [
+            c.periphery_deg,
+            c.para_deg[0],
+            c.para_deg[1],
+            c.max_rotation_deg,
+            c.max_scale,
+            c.threshold,
+            c.min_change,
+        ];
+        if finite.iter().any(|v| !v.is_finite()) {
+            return Err(setting("config", f64::NAN, "every number must be finite"));
+        }
+        if !(c.para_deg[0] > 0.0
+            && c.para_deg[0] < c.para_deg[1]
+            && c.para_deg[1] <= c.periphery_deg)
+        {
+            return Err(setting(
+                "para_deg",
+                c.para_deg[0],
+                "the para-fovea band must satisfy 0 < θ0 < θ1 ≤ periphery_deg",
+            ));
+        }
+        if c.periphery_deg >= 89.0 {
+            return Err(setting(
+                "periphery_deg",
+                c.periphery_deg,
+                "must be below 89°",
+            ));
+        }
+        if !(1..=4).contains(&c.reduce) {
+            return Err(setting("reduce", c.reduce as f64, "must be 1, 2, 3 or 4"));
+        }
+        if !(1..=64).contains(&c.cell[0]) || !(1..=64).contains(&c.cell[1]) {
+            return Err(setting(
+                "cell",
+                c.cell[0].min(c.cell[1]) as f64,
+                "cells are 1..=64 pixels a side",
+            ));
+        }
+        if !(0.0..=45.0).contains(&c.max_rotation_deg) {
+            return Err(setting(
+                "max_rotation_deg",
+                c.max_rotation_deg,
+                "must be in [0°, 45°]",
+            ));
+        }
+        if !(0.0..=1.0).contains(&c.max_scale) {
+            return Err(setting("max_scale", c.max_scale, "must be in [0, 1]"));
+        }
+        if c.threshold < 1.0 || c.min_change < 0.0 {
+            return Err(setting(
+                "threshold",
+                c.threshold,
+                "must be ≥ 1 (and min_change ≥ 0)",
+            ));
+        }
+        if c.search_px > 32 || c.max_events == 0 || c.max_events > 256 || c.min_cells == 0 {
+            return Err(setting(
+                "search_px",
+                c.search_px as f64,
+                "search_px ≤ 32, max_events 1..=256, min_cells ≥ 1",
+            ));
+        }
+        let para0 = c.para_deg[0].to_radians();
+        let para1 = c.para_deg[1].to_radians();
+        let periphery = c.periphery_deg.to_radians();
+        // The band: contiguous full rings from the para-fovea's start outwards.
+        let h = grid.height();
+        let Some(y0) = (0..h).find(|&y| grid.row_theta(y).is_some_and(|t| t >= para0)) else {
+            return Err(setting(
+                "para_deg",
+                c.para_deg[0],
+                "the grid shows nothing beyond the para-fovea's start",
+            ));
+        };
+        let y1 = (y0..h)
+            .find(|&y| grid.row_theta(y).is_none_or(|t| t >= 89f64.to_radians()))
+            .unwrap_or(h);
+        // The working band: the view's band reduced by `k1` (the `reduce` setting, when the
+        // view is large enough): with 2 a quarter of the pixels, a cell of 8 × 8 view pixels
+        // is 4 × 4 here.
+        let view_rows = y1 - y0;
+        let k1 = if view_rows >= 8 * c.reduce && grid.width() >= 32 * c.reduce {
+            c.reduce
+        } else {
+            1
+        };
+        let bh = view_rows / k1;
+        let w = grid.width() / k1;
+        let view_theta: Vec<f64> = (y0..y1).filter_map(|y| grid.row_theta(y)).collect();
+        let theta: Vec<f64> = view_theta
+            .chunks_exact(k1)
+            .map(|rows| rows.iter().sum::<f64>() / k1 as f64)
+            .collect();
+        let u: Vec<f64> = theta.iter().map(|t| t.tan().ln()).collect();
+        if view_theta.len() != view_rows || bh < 4 || u.windows(2).any(|p| p[1] <= p[0]) {
+            return Err(AttentionError::NotPolar {
+                view: "grid".into(),
+                reason: "its rings beyond the para-fovea are fewer than 4 or not outwards".into(),
+            });
+        }
+        let dtheta: Vec<f64> = (0..bh)
+            .map(|y| {
+                let (a, b) = (y.saturating_sub(1), (y + 1).min(bh - 1));
+                (theta[b] - theta[a]) / (b - a) as f64
+            })
+            .collect();
+        // Cell rows: the para-fovea's up to the periphery's start, then the periphery's.
+        let yp = theta.iter().position(|&t| t > periphery).unwrap_or(bh);
+        let ypara_end = theta.iter().position(|&t| t > para1).unwrap_or(bh).min(yp);
+        if yp >= bh || ypara_end == 0 {
+            return Err(setting(
+                "periphery_deg",
+                c.periphery_deg,
+                "the grid needs rows in both the para-fovea and the periphery",
+            ));
+        }
+        let cell = [(c.cell[0] / k1).max(1), (c.cell[1] / k1).max(1)];
+        let mut cy = bounds(0, yp, cell[0]);
+        let n_para_rows = cy.len() - 1;
+        let periphery_rows = bounds(yp, bh - yp, cell[0]);
+        cy.extend_from_slice(&periphery_rows[1..]);
+        let zone: Vec<Zone> = (0..cy.len() - 1)
+            .map(|i| {
+                if i < n_para_rows {
+                    Zone::Para
+                } else {
+                    Zone::Periphery
+                }
+            })
+            .collect();
+        let cx = bounds(0, w, cell[1]);
+        let n_cells = (cy.len() - 1) * (cx.len() - 1);
+        let n_periphery = (periphery_rows.len() - 1) * (cx.len() - 1);
+        let ncx = cx.len() - 1;
+        // The coarse level: about 128 columns.
+        let k = (w / 128).clamp(1, 4);
+        let (w2, h2) = (w / k, bh / k);
+        let u2 = (0..h2)
+            .map(|j| {
+                let rows = &u[j * k..(j + 1) * k];
+                rows.iter().sum::<f64>() / k as f64
+            })
+            .collect();
+        let dphi = grid.dphi() * k1 as f64;
+        let mut stage = Attention {
+            grid,
+            k1,
+            dphi,
+            config: config.clone(),
+            y0,
+            w,
+            bh,
+            theta,
+            u,
+            dtheta,
+            cur: vec![0.0; w * bh],
+            prev: vec![0.0; w * bh],
+            k,
+            w2,
+            h2,
+            cur2: vec![0.0; w2 * h2],
+            prev2: vec![0.0; w2 * h2],
+            u2,
+            src_row: vec![f32::NAN; bh],
+            src_row2: vec![f32::NAN; h2],
+            first_periphery: n_para_rows,
+            cy,
+            cx,
+            zone,
+            fits: vec![Fit::default(); n_cells],
+            acc: vec![[0.0; 8]; ncx],
+            row_tau: vec![0.0; n_periphery / ncx],
+            warped: vec![0.0; w],
+            gx: vec![0.0; w],
+            gy: vec![0.0; w],
+            err: vec![0.0; w],
+            cells: vec![CellMotion::default(); n_periphery],
+            scratch: Vec::with_capacity(n_cells),
+            labels: vec![0; n_periphery],
+            stack: Vec::with_capacity(n_periphery),
+            members: vec![0; n_periphery],
+            events: Vec::with_capacity(config.max_events),
+            event_members: Vec::with_capacity(config.max_events),
+            ego: EgoMotion::default(),
+            frames: 0,
+            attention: None,
+            threshold: 0.0,
+        };
+        stage.place_cells();
+        Ok(stage)
+    }
+
+    /// The grid it was built for.
+    pub fn grid(&self) -> &PolarGrid {
+        &self.grid
+    }
+
+    /// Its settings.
+    pub fn config(&self) -> &AttentionConfig {
+        &self.config
+    }
+
+    /// Forget the previous frame (after a gap in the stream): the next frame only starts
+    /// the comparison again.
+    pub fn reset(&mut self) {
+        self.frames = 0;
+        self.ego = EgoMotion::default();
+        self.events.clear();
+        self.attention = None;
+    }
+
+    /// θ and φ of every periphery cell's centre.
+    fn place_cells(&mut self) {
+        let ncx = self.cx.len() - 1;
+        for (ci, cell) in self.cells.iter_mut().enumerate() {
+            let (r, c) = (self.first_periphery + ci / ncx, ci % ncx);
+            let (ya, yb) = (self.cy[r], self.cy[r + 1]);
+            let mid = (ya + yb - 1) as f64 / 2.0;
+            let (lo, frac) = (mid.floor() as usize, mid - mid.floor());
+            let hi = (lo + 1).min(self.bh - 1);
+            cell.theta = self.theta[lo] + frac * (self.theta[hi] - self.theta[lo]);
+            // Working column x covers view columns k1·x … k1·x + k1 − 1.
+            let k1 = self.k1 as f64;
+            let xm = (self.cx[c] + self.cx[c + 1]) as f64 / 2.0 * k1 - 0.5;
+            cell.phi = self.grid.column_phi(xm, self.y0 + (ya + yb) / 2 * self.k1);
+        }
+    }
+
+    /// Take one frame of the grid (Gray8, or Rgb8 whose green channel is used) and return
+    /// what moves in it. The first frame (and the first after [`reset`](Self::reset)) only
+    /// starts the comparison: no events.
+    pub fn process(&mut self, image: &ImageRef<'_>) -> Result<AttentionFrame<'_>, AttentionError> {
+        let channel = match image.kind() {
+            PixelKind::Gray8 => (1, 0),
+            PixelKind::Rgb8 => (3, 1),
+        };
+        if image.width() != self.grid.width() || image.height() != self.grid.height() {
+            return Err(AttentionError::Frame {
+                expected_width: self.grid.width(),
+                expected_height: self.grid.height(),
+                width: image.width(),
+                height: image.height(),
+                kind: format!("{:?}", image.kind()),
+            });
+        }
+        std::mem::swap(&mut self.cur, &mut self.prev);
+        std::mem::swap(&mut self.cur2, &mut self.prev2);
+        self.load(image, channel);
+        self.frames += 1;
+        self.events.clear();
+        self.event_members.clear();
+        self.attention = None;
+        if self.frames == 1 {
+            self.threshold = 0.0;
+            return Ok(self.output());
+        }
+        // A search on the reduced band, two global Lucas–Kanade steps there, then one step
+        // per cell of the working band that also measures what is left.
+        self.coarse_search();
+        self.global_lk();
+        self.global_lk();
+        self.lk_pass(1);
+        self.refine(false);
+        self.detect();
+        Ok(self.output())
+    }
+
+    fn output(&self) -> AttentionFrame<'_> {
+        AttentionFrame {
+            frame: self.frames,
+            ego: self.ego,
+            events: &self.events,
+            attention: self.attention,
+            cells: &self.cells,
+            threshold: self.threshold,
+        }
+    }
+
+    /// Reduce the view's band by `k1` into `cur`, and `cur` by `k` into `cur2`.
+    fn load(&mut self, image: &ImageRef<'_>, (ch, off): (usize, usize)) {
+        let data = image.data();
+        let stride = image.stride();
+        let (k1, w) = (self.k1, self.w);
+        let norm1 = 1.0 / (k1 * k1) as f32;
+        for y in 0..self.bh {
+            let out = &mut self.cur[y * w..(y + 1) * w];
+            out.iter_mut().for_each(|o| *o = 0.0);
+            for dy in 0..k1 {
+                let row = &data[(self.y0 + y * k1 + dy) * stride..];
+                let row = &row[..(w * k1) * ch];
+                if k1 == 2 && ch == 1 {
+                    for (o, p) in out.iter_mut().zip(row.chunks_exact(2)) {
+                        *o += f32::from(p[0]) + f32::from(p[1]);
+                    }
+                } else {
+                    for (o, p) in out.iter_mut().zip(row.chunks_exact(k1 * ch)) {
+                        *o += p
+                            .iter()
+                            .skip(off)
+                            .step_by(ch)
+                            .map(|&v| f32::from(v))
+                            .sum::<f32>();
+                    }
+                }
+            }
+            out.iter_mut().for_each(|o| *o *= norm1);
+        }
+        let (k, w2) = (self.k, self.w2);
+        let norm = 1.0 / (k * k) as f32;
+        for j in 0..self.h2 {
+            let out = &mut self.cur2[j * w2..(j + 1) * w2];
+            out.iter_mut().for_each(|o| *o = 0.0);
+            for dy in 0..k {
+                let row = &self.cur[(j * k + dy) * w..(j * k + dy) * w + w2 * k];
+                for (o, p) in out.iter_mut().zip(row.chunks_exact(k)) {
+                    *o += p.iter().sum::<f32>();
+                }
+            }
+            out.iter_mut().for_each(|o| *o *= norm);
+        }
+    }
+
+    /// Fractional band row whose u is `target`, NaN outside the band.
+    fn row_of_u(&self, target: f64) -> f64 {
+        let i = self.u.partition_point(|&v| v < target);
+        if i == 0 {
+            return if (target - self.u[0]).abs() < 1e-12 {
+                0.0
+            } else {
+                f64::NAN
+            };
+        }
+        if i >= self.bh {
+            return f64::NAN;
+        }
+        let (a, b) = (self.u[i - 1], self.u[i]);
+        (i - 1) as f64 + (target - a) / (b - a)
+    }
+
+    fn set_scale_rows(&mut self, s: f64, full: bool) {
+        if full {
+            for y in 0..self.bh {
+                self.src_row[y] = self.row_of_u(self.u[y] - s) as f32;
+            }
+        } else {
+            let k = self.k as f64;
+            for j in 0..self.h2 {
+                let r = self.row_of_u(self.u2[j] - s);
+                self.src_row2[j] = ((r - (k - 1.0) / 2.0) / k) as f32;
+            }
+        }
+    }
+
+    /// Mean |cur2 − prev2 moved by (shift columns of the band, the scale in src_row2)| on
+    /// every other reduced row.
+    fn coarse_cost(&mut self, shift: f64) -> f64 {
+        let shift2 = shift / self.k as f64;
+        let (w2, h2) = (self.w2, self.h2);
+        let (mut acc, mut n) = (0.0f64, 0usize);
+        for j in (0..h2).step_by(3) {
+            let ys = self.src_row2[j];
+            if !(ys >= 0.0 && ys <= (h2 - 1) as f32) {
+                continue;
+            }
+            let warped = &mut self.warped[..w2];
+            warp_range(&self.prev2, w2, h2, ys, shift2, 0, warped);
+            let row = &self.cur2[j * w2..(j + 1) * w2];
+            let sum: f32 = row
+                .iter()
+                .zip(warped.iter())
+                .map(|(a, b)| (a - b).abs())
+                .sum();
+            acc += f64::from(sum);
+            n += w2;
+        }
+        if n == 0 {
+            f64::INFINITY
+        } else {
+            acc / n as f64
+        }
+    }
+
+    /// Search the rotation (band columns) over ±max on the reduced band at the current scale.
+    fn search_rotation(&mut self) {
+        let step = self.k as f64;
+        let max_px = self.config.max_rotation_deg.to_radians() / self.dphi;
+        let m = (max_px / step).ceil() as i64;
+        let mut best = (f64::INFINITY, 0i64);
+        let mut costs = [f64::INFINITY; 3];
+        for i in -m..=m {
+            let c = self.coarse_cost(i as f64 * step);
+            if c < best.0 {
+                best = (c, i);
+            }
+        }
+        for (d, cost) in costs.iter_mut().enumerate() {
+            *cost = self.coarse_cost((best.1 + d as i64 - 1) as f64 * step);
+        }
+        let x = best.1 as f64 + parabola(costs[0], costs[1], costs[2]);
+        self.ego.dphi = x * step * self.dphi;
+    }
+
+    /// Search the scale over ±max on the reduced band at the current rotation.
+    fn search_scale(&mut self) {
+        let rows_per_u = self
+            .u
+            .windows(2)
+            .map(|p| 1.0 / (p[1] - p[0]))
+            .fold(0.0, f64::max);
+        let max = self.config.max_scale;
+        let step = (self.k as f64 / rows_per_u).min(max / 4.0).max(1e-4);
+        let m = (max / step).ceil() as i64;
+        let shift = self.ego.dphi / self.dphi;
+        let mut best = (f64::INFINITY, 0i64);
+        for i in -m..=m {
+            self.set_scale_rows(i as f64 * step, false);
+            let c = self.coarse_cost(shift);
+            if c < best.0 {
+                best = (c, i);
+            }
+        }
+        let mut costs = [0.0; 3];
+        for (d, cost) in costs.iter_mut().enumerate() {
+            self.set_scale_rows((best.1 + d as i64 - 1) as f64 * step, false);
+            *cost = self.coarse_cost(shift);
+        }
+        self.ego.scale = (best.1 as f64 + parabola(costs[0], costs[1], costs[2])) * step;
+        self.set_scale_rows(self.ego.scale, false);
+    }
+
+    fn coarse_search(&mut self) {
+        self.set_scale_rows(0.0, false);
+        self.search_rotation();
+        self.search_scale();
+    }
+
+    /// One Lucas–Kanade step of the two-parameter ego-motion on the reduced band: the
+    /// displacement at a pixel is (Δφ in columns, Δs · rows per unit of u).
+    fn global_lk(&mut self) {
+        let (w2, h2) = (self.w2, self.h2);
+        if h2 < 3 {
+            return;
+        }
+        let shift2 = self.ego.dphi / self.dphi / self.k as f64;
+        let mut m = [0.0f64; 5];
+        for j in 1..h2 - 1 {
+            let ys = self.src_row2[j];
+            if !(ys >= 0.0 && ys <= (h2 - 1) as f32) {
+                continue;
+            }
+            let du = 0.5 * (self.u2[j + 1] - self.u2[j - 1]);
+            if du.is_nan() || du <= 0.0 {
+                continue;
+            }
+            let q = (1.0 / du) as f32;
+            warp_range(&self.prev2, w2, h2, ys, shift2, 0, &mut self.warped[..w2]);
+            let row = &self.cur2[j * w2..(j + 1) * w2];
+            let (up, down) = (
+                &self.cur2[(j - 1) * w2..j * w2],
+                &self.cur2[(j + 1) * w2..(j + 2) * w2],
+            );
+            let mut a = [0.0f32; 5];
+            for x in 0..w2 {
+                let (l, r) = (
+                    if x == 0 { w2 - 1 } else { x - 1 },
+                    if x + 1 == w2 { 0 } else { x + 1 },
+                );
+                let gx = 0.5 * (row[r] - row[l]);
+                let gq = 0.5 * (down[x] - up[x]) * q;
+                let e = row[x] - self.warped[x];
+                a[0] += gx * gx;
+                a[1] += gx * gq;
+                a[2] += gq * gq;
+                a[3] += gx * e;
+                a[4] += gq * e;
+            }
+            for (s, v) in m.iter_mut().zip(a) {
+                *s += f64::from(v);
+            }
+        }
+        let det = m[0] * m[2] - m[1] * m[1];
+        if det.is_nan() || det <= 1e-9 * (m[0] * m[2]).max(1e-30) {
+            return;
+        }
+        let dx = -(m[2] * m[3] - m[1] * m[4]) / det;
+        let ds = -(m[0] * m[4] - m[1] * m[3]) / det;
+        // A step is a correction, not a new search: at most a reduced pixel / a row.
+        let dx = dx.clamp(-1.0, 1.0);
+        let ds = ds.clamp(-self.config.max_scale, self.config.max_scale);
+        self.ego.dphi = wrap_pi(self.ego.dphi + dx * self.k as f64 * self.dphi);
+        self.ego.scale += ds;
+        self.set_scale_rows(self.ego.scale, false);
+    }
+
+    /// One Lucas–Kanade step per band cell around the current ego-motion, on every
+    /// `step`-th row; also the raw and residual change.
+    fn lk_pass(&mut self, step: usize) {
+        self.set_scale_rows(self.ego.scale, true);
+        let (w, bh) = (self.w, self.bh);
+        let shift = self.ego.dphi / self.dphi;
+        let ncx = self.cx.len() - 1;
+        for r in 0..self.cy.len() - 1 {
+            self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
+            for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
+                let ys = self.src_row[y];
+                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                    continue;
+                }
+                warp_range(&self.prev, w, bh, ys, shift, 0, &mut self.warped);
+                let (up, down) = (y.saturating_sub(1), (y + 1).min(bh - 1));
+                let gy_norm = 1.0 / (down - up).max(1) as f32;
+                let row = &self.cur[y * w..(y + 1) * w];
+                let (row_up, row_down) = (
+                    &self.cur[up * w..(up + 1) * w],
+                    &self.cur[down * w..(down + 1) * w],
+                );
+                // gx, gy, e in three row buffers (wrapping gx at both ends).
+                self.gx[0] = 0.5 * (row[1] - row[w - 1]);
+                self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
+                for ((g, l), rr) in self.gx[1..w - 1]
+                    .iter_mut()
+                    .zip(&row[..w - 2])
+                    .zip(&row[2..])
+                {
+                    *g = 0.5 * (rr - l);
+                }
+                for ((g, d), u) in self.gy.iter_mut().zip(row_down).zip(row_up) {
+                    *g = (d - u) * gy_norm;
+                }
+                for ((e, c), j) in self.err.iter_mut().zip(row).zip(&self.warped) {
+                    *e = c - j;
+                }
+                let before = &self.prev[y * w..(y + 1) * w];
+                for c in 0..ncx {
+                    let (xa, xb) = (self.cx[c], self.cx[c + 1]);
+                    let mut a = [0.0f32; 8];
+                    for ((((gx, gy), e), now), then) in self.gx[xa..xb]
+                        .iter()
+                        .zip(&self.gy[xa..xb])
+                        .zip(&self.err[xa..xb])
+                        .zip(&row[xa..xb])
+                        .zip(&before[xa..xb])
+                    {
+                        a[0] += gx * gx;
+                        a[1] += gx * gy;
+                        a[2] += gy * gy;
+                        a[3] += gx * e;
+                        a[4] += gy * e;
+                        a[5] += e.abs();
+                        a[6] += (now - then).abs();
+                    }
+                    a[7] = (xb - xa) as f32;
+                    let acc = &mut self.acc[c];
+                    for (s, v) in acc.iter_mut().zip(a) {
+                        *s += v;
+                    }
+                }
+            }
+            for c in 0..ncx {
+                let [a, b, cc, bx, by, res, chg, n] = self.acc[c];
+                let fit = &mut self.fits[r * ncx + c];
+                *fit = Fit::default();
+                if n < 1.0 {
+                    continue;
+                }
+                fit.residual = res / n;
+                fit.change = chg / n;
+                let (a, b, cc) = (f64::from(a / n), f64::from(b / n), f64::from(cc / n));
+                let det = a * cc - b * b;
+                let half_tr = 0.5 * (a + cc);
+                let lmin = half_tr - (0.25 * (a - cc) * (a - cc) + b * b).sqrt();
+                // Texture enough (a grey level per pixel of gradient in both directions).
+                if lmin > 1.0 && det > 0.0 {
+                    let (bx, by) = (f64::from(bx / n), f64::from(by / n));
+                    // e = cur − J = −∇cur · d  ⇒  d = −G⁻¹ b.
+                    fit.dx = -(cc * bx - b * by) / det;
+                    fit.dy = -(a * by - b * bx) / det;
+                    fit.ok = fit.dx.abs() < 3.0 && fit.dy.abs() < 3.0;
+                }
+            }
+        }
+    }
+
+    /// Median of the selected cells' values in `scratch`, None when none.
+    fn median(&mut self) -> Option<f64> {
+        if self.scratch.is_empty() {
+            return None;
+        }
+        let mid = self.scratch.len() / 2;
+        let (_, m, _) = self.scratch.select_nth_unstable_by(mid, f64::total_cmp);
+        Some(*m)
+    }
+
+    /// Move the ego-motion by the median residual of the cells: Δφ over every cell (the
+    /// summed tangential flow), the scale over the para-fovea's.
+    fn refine(&mut self, first: bool) {
+        let ncx = self.cx.len() - 1;
+        self.scratch.clear();
+        self.scratch
+            .extend(self.fits.iter().filter(|f| f.ok).map(|f| f.dx));
+        let ddx = self.median().unwrap_or(0.0);
+        self.scratch.clear();
+        for (r, zone) in self.zone.iter().enumerate() {
+            if *zone != Zone::Para {
+                continue;
+            }
+            let mid = (self.cy[r] + self.cy[r + 1]) / 2;
+            let (a, b) = (mid.saturating_sub(1), (mid + 1).min(self.bh - 1));
+            let du_dy = (self.u[b] - self.u[a]) / (b - a).max(1) as f64;
+            for f in &self.fits[r * ncx..(r + 1) * ncx] {
+                if f.ok {
+                    self.scratch.push(f.dy * du_dy);
+                }
+            }
+        }
+        let ds = self.median().unwrap_or(0.0);
+        self.ego.dphi = wrap_pi(self.ego.dphi + ddx * self.dphi);
+        self.ego.scale += ds;
+        if first {
+            return;
+        }
+        // The last pass's residuals were measured before this correction: take it off the
+        // cells' flows (their residual change stays as measured).
+        let rows_off = self.first_periphery;
+        for (ci, cell) in self.cells.iter_mut().enumerate() {
+            let (r, c) = (rows_off + ci / ncx, ci % ncx);
+            let f = &self.fits[r * ncx + c];
+            let mid = (self.cy[r] + self.cy[r + 1]) / 2;
+            let (a, b) = (mid.saturating_sub(1), (mid + 1).min(self.bh - 1));
+            let du_dy = (self.u[b] - self.u[a]) / (b - a).max(1) as f64;
+            let dy_ego = if du_dy > 0.0 { ds / du_dy } else { 0.0 };
+            cell.change = f.change;
+            cell.residual_change = f.residual;
+            cell.moving = false;
+            if f.ok {
+                cell.dphi = ((f.dx - ddx) * self.dphi) as f32;
+                cell.dtheta = ((f.dy - dy_ego) * self.dtheta[mid]) as f32;
+            } else {
+                cell.dphi = 0.0;
+                cell.dtheta = 0.0;
+            }
+        }
+    }
+
+    /// Threshold, connected moving cells, events, the attention point. The threshold is
+    /// per ring of cells: the residual left by resampling grows towards the rim (the
+    /// lens and the view compress the periphery), and an object covers few cells of a ring.
+    fn detect(&mut self) {
+        let ncx = self.cx.len() - 1;
+        for r in 0..self.row_tau.len() {
+            self.scratch.clear();
+            let ring = &self.cells[r * ncx..(r + 1) * ncx];
+            self.scratch
+                .extend(ring.iter().map(|c| f64::from(c.residual_change)));
+            let noise = self.median().unwrap_or(0.0);
+            self.row_tau[r] = (self.config.threshold * noise)
+                .max(self.config.min_change)
+                .max(1e-6);
+        }
+        for (i, cell) in self.cells.iter_mut().enumerate() {
+            cell.moving = f64::from(cell.residual_change) > self.row_tau[i / ncx];
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.row_tau);
+        self.threshold = self.median().unwrap_or(0.0);
+        let nrows = self.cells.len() / ncx;
+        self.labels.iter_mut().for_each(|l| *l = 0);
+        let mut next_member = 0;
+        let mut label = 0u32;
+        for seed in 0..self.cells.len() {
+            if !self.cells[seed].moving || self.labels[seed] != 0 {
+                continue;
+            }
+            label += 1;
+            let start = next_member;
+            self.stack.clear();
+            self.stack.push(seed);
+            self.labels[seed] = label;
+            while let Some(i) = self.stack.pop() {
+                self.members[next_member] = i;
+                next_member += 1;
+                let (r, c) = ((i / ncx) as isize, (i % ncx) as isize);
+                for dr in -1..=1isize {
+                    for dc in -1..=1isize {
+                        let rr = r + dr;
+                        if rr < 0 || rr >= nrows as isize || (dr == 0 && dc == 0) {
+                            continue;
+                        }
+                        let cc = (c + dc).rem_euclid(ncx as isize);
+                        let j = rr as usize * ncx + cc as usize;
+                        if self.cells[j].moving && self.labels[j] == 0 {
+                            self.labels[j] = label;
+                            self.stack.push(j);
+                        }
+                    }
+                }
+            }
+            self.add_event(start, next_member);
+        }
+        // Strongest first, the members' ranges along (a few events: insertion sort).
+        for i in 1..self.events.len() {
+            let mut j = i;
+            while j > 0 && self.events[j - 1].score < self.events[j].score {
+                self.events.swap(j - 1, j);
+                self.event_members.swap(j - 1, j);
+                j -= 1;
+            }
+        }
+        // The event's own flow, by block matching, for the events kept only (their
+        // members' ranges sorted along with them).
+        for e in 0..self.events.len() {
+            let (start, end) = self.event_members[e];
+            let (ft, fp) = self.event_flow(start, end);
+            self.events[e].flow_theta = ft;
+            self.events[e].flow_phi = fp;
+        }
+        self.attention = self.events.first().map(|e| AttentionPoint {
+            theta: e.theta,
+            phi: e.phi,
+            score: e.score,
+        });
+    }
+
+    /// Make an event of members[start..end] and keep it if it is among the strongest.
+    fn add_event(&mut self, start: usize, end: usize) {
+        let ncx = self.cx.len() - 1;
+        let n = end - start;
+        if n < self.config.min_cells {
+            return;
+        }
+        let (mut sw, mut st, mut sc, mut ss, mut peak) = (0.0, 0.0, 0.0, 0.0, 0.0f64);
+        for &i in &self.members[start..end] {
+            let cell = &self.cells[i];
+            let w = f64::from(cell.residual_change) / self.row_tau[i / ncx];
+            sw += w;
+            st += w * cell.theta;
+            sc += w * cell.phi.cos();
+            ss += w * cell.phi.sin();
+            peak = peak.max(w);
+        }
+        let theta = st / sw;
+        let phi = ss.atan2(sc);
+        let (mut et, mut ep) = (0.0f64, 0.0f64);
+        for &i in &self.members[start..end] {
+            let cell = &self.cells[i];
+            let r = self.first_periphery + i / ncx;
+            let (ya, yb) = (self.cy[r], (self.cy[r + 1] - 1).min(self.bh - 1));
+            let half_t = 0.5 * (self.theta[yb] - self.theta[ya]).abs();
+            let c = i % ncx;
+            let half_p = 0.5 * (self.cx[c + 1] - self.cx[c]) as f64 * self.dphi;
+            et = et.max((cell.theta - theta).abs() + half_t);
+            ep = ep.max(wrap_pi(cell.phi - phi).abs() + half_p);
+        }
+        let event = MotionEvent {
+            theta,
+            phi,
+            extent_theta: et,
+            extent_phi: ep.min(PI),
+            flow_theta: 0.0,
+            flow_phi: 0.0,
+            cells: n,
+            score: sw,
+            confidence: (1.0 - 1.0 / peak).clamp(0.0, 1.0),
+        };
+        if self.events.len() < self.config.max_events {
+            self.events.push(event);
+            self.event_members.push((start, end));
+        } else if let Some((weakest, _)) = self
+            .events
+            .iter()
+            .enumerate()
+            .min_by(|a, b| a.1.score.total_cmp(&b.1.score))
+        {
+            if self.events[weakest].score < event.score {
+                self.events[weakest] = event;
+                self.event_members[weakest] = (start, end);
+            }
+        }
+    }
+
+    /// An event's residual flow (θ, φ per frame): block matching of its strongest cells
+    /// around the ego-motion, weighted by their residual change.
+    fn event_flow(&self, start: usize, end: usize) -> (f64, f64) {
+        let ncx = self.cx.len() - 1;
+        let (w, bh) = (self.w, self.bh);
+        let shift = self.ego.dphi / self.dphi;
+        let b = (self.config.search_px / self.k1).max(1) as isize;
+        let (mut sw, mut st, mut sp) = (0.0, 0.0, 0.0);
+        // Bounded work: at most 8 cells of an event.
+        for &i in self.members[start..end].iter().take(8) {
+            let r = self.first_periphery + i / ncx;
+            let c = i % ncx;
+            let (ya, yb, xa, xb) = (self.cy[r], self.cy[r + 1], self.cx[c], self.cx[c + 1]);
+            let cost = |dx: isize, dy: isize| -> f64 {
+                let (mut acc, mut n) = (0.0f32, 0usize);
+                let mut buf = [0.0f32; 64];
+                for y in ya..yb {
+                    let yy = y as isize - dy;
+                    if yy < 0 || yy >= bh as isize {
+                        continue;
+                    }
+                    let ys = self.src_row[yy as usize];
+                    if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                        continue;
+                    }
+                    let out = &mut buf[..xb - xa];
+                    warp_range(&self.prev, w, bh, ys, shift + dx as f64, xa, out);
+                    let now = &self.cur[y * w + xa..y * w + xb];
+                    acc += now
+                        .iter()
+                        .zip(out.iter())
+                        .map(|(a, b)| (a - b).abs())
+                        .sum::<f32>();
+                    n += xb - xa;
+                }
+                if n * 2 < (yb - ya) * (xb - xa) {
+                    f64::INFINITY
+                } else {
+                    f64::from(acc) / n as f64
+                }
+            };
+            // Every other displacement, then the neighbours of the best.
+            let mut best = (f64::INFINITY, 0isize, 0isize);
+            for dy in (-b..=b).step_by(2) {
+                for dx in (-b..=b).step_by(2) {
+                    let v = cost(dx, dy);
+                    if v < best.0 {
+                        best = (v, dx, dy);
+                    }
+                }
+            }
+            let (cx0, cy0) = (best.1, best.2);
+            for dy in cy0 - 1..=cy0 + 1 {
+                for dx in cx0 - 1..=cx0 + 1 {
+                    if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
+                        let v = cost(dx, dy);
+                        if v < best.0 {
+                            best = (v, dx, dy);
+                        }
+                    }
+                }
+            }
+            if !best.0.is_finite() {
+                continue;
+            }
+            let (_, bx, by) = best;
+            let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
+            let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+            let wgt = f64::from(self.cells[i].residual_change) / self.row_tau[i / ncx];
+            let mid = (ya + yb) / 2;
+            sw += wgt;
+            st += wgt * fy * self.dtheta[mid.min(bh - 1)];
+            sp += wgt * fx * self.dphi;
+        }
+        if sw > 0.0 {
+            (st / sw, sp / sw)
+        } else {
+            (0.0, 0.0)
+        }
+    }
+}
