@@ -41,7 +41,7 @@
 //!             seen += 1;
 //!         }
 //!         Event::Status(Status::Stopped) => break,
-//!         Event::Status(_) => {}
+//!         Event::Attention(_) | Event::Status(_) => {}
 //!     }
 //! }
 //! let stats = pipeline.stop();

@@ -129,6 +129,7 @@ fn drain(sub: &fovea::pipeline::Subscription, slow: Duration) -> (u64, Vec<Statu
                     break;
                 }
             }
+            Some(Event::Attention(_)) => panic!("no attention stage in these pipelines"),
             None => {}
         }
     }
@@ -565,6 +566,7 @@ fn an_invalid_reconfiguration_is_rejected_and_the_old_views_keep_running() {
             Some(Event::Status(s)) => {
                 assert!(matches!(s, Status::Streaming(_)), "unexpected status {s:?}");
             }
+            Some(Event::Attention(_)) => panic!("no attention stage here"),
             None => {}
         }
     }

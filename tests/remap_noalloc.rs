@@ -1,5 +1,6 @@
 //! Per frame nothing allocates: every kernel's `run`, and the whole live pipeline
-//! (capture → decode → remap on the view workers → publish to a subscriber and a sink), are
+//! (capture → decode → remap on the view workers → the attention stage → publish to a
+//! subscriber and a sink), are
 //! watched by a counting allocator.
 
 // A test crate: helpers outside #[test] functions may unwrap too.
@@ -143,6 +144,7 @@ impl Sink for Counting2 {
         SinkInput {
             raw_frames: true,
             views: ViewFilter::All,
+            attention: true,
             depth: 4,
         }
     }
@@ -192,6 +194,8 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
         )
         .calibration(calib)
         .views(views)
+        // The attention stage too: its output is recycled like the views'.
+        .attention(fovea::attention::AttentionConfig::default(), "polar")
         .parallel_views(true)
         .sink(Box::new(Counting2 {
             seen: sink_seen.clone(),
@@ -240,11 +244,17 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
     let sub = reader.join().unwrap();
     let frames = frames_after - frames_before;
     assert!(sink_seen.load(Ordering::Relaxed) > 0, "the sink was fed");
+    assert!(
+        stats.attention_out == stats.frames_out && stats.attention_failed == 0,
+        "the attention stage ran on every frame: {}",
+        stats.line()
+    );
     // Nothing per frame. The one exception, bounded by a constant: a view's ring makes a
     // slot (the Arc and its image: 2 allocations) when readers happen to hold more frames
     // of that view than ever before, at most 32 slots per view for the whole run. Under a
     // loaded machine such a new peak can come after the warm-up.
-    let bound = 5 * 32 * 2;
+    // (The attention stage's ring: the same, the Arc and its event list per slot.)
+    let bound = 5 * 32 * 2 + 32 * 2;
     assert!(
         after - before <= bound && ((after - before) as u64) < frames,
         "{} allocations over {frames} frames (2500 view frames read) through capture, \

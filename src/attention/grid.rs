@@ -142,6 +142,46 @@ impl PolarGrid {
         (self.phi0.get(y).copied().unwrap_or(0.0) + x * self.dphi).rem_euclid(TAU)
     }
 
+    /// Where the ray `(theta, phi)` is on the grid: `(x, y)` in the image frame (pixel
+    /// centres at +0.5), `x` in `[0, width)`; `None` outside the rows that are full rings.
+    /// The inverse of [`row_theta`](Self::row_theta) and
+    /// [`column_phi`](Self::column_phi), for drawing on the view.
+    pub fn position_of(&self, theta: f64, phi: f64) -> Option<(f64, f64)> {
+        if !theta.is_finite() || !phi.is_finite() {
+            return None;
+        }
+        // Full rows grow outwards: the last at or below θ and the first above it.
+        let full = || {
+            self.theta
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.is_finite())
+                .map(|(y, t)| (y, *t))
+        };
+        let below = full().take_while(|&(_, t)| t <= theta).last();
+        let above = full().find(|&(_, t)| t > theta);
+        let (y, row) = match (below, above) {
+            (Some((a, ta)), Some((b, tb))) => {
+                let f = (theta - ta) / (tb - ta);
+                (a as f64 + f * (b - a) as f64 + 0.5, a)
+            }
+            // Beyond the outermost or inside the innermost full row: that row's pixel, if
+            // θ is within it.
+            (Some((a, ta)), None) => {
+                let step = ta - full().take_while(|&(y, _)| y < a).last()?.1;
+                ((theta - ta <= 0.5 * step).then_some((a as f64 + 0.5, a)))?
+            }
+            (None, Some((b, tb))) => {
+                let step = full().find(|&(y, _)| y > b)?.1 - tb;
+                ((tb - theta <= 0.5 * step).then_some((b as f64 + 0.5, b)))?
+            }
+            (None, None) => return None,
+        };
+        let phi0 = self.phi0.get(row).copied().unwrap_or(0.0);
+        let x = ((phi - phi0) / self.dphi + 0.5).rem_euclid(self.width as f64);
+        Some((x, y))
+    }
+
     /// Azimuth step between columns, radians.
     pub fn dphi(&self) -> f64 {
         self.dphi

@@ -267,7 +267,7 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
                 e.1 = e.1.max(v.published_unix_ns);
             }
             Some(Event::Status(Status::Stopped)) => break,
-            Some(Event::Status(_)) | None => {}
+            Some(Event::Status(_) | Event::Attention(_)) | None => {}
         }
     }
     let windows = reloader.join().unwrap_or_default();
@@ -366,7 +366,7 @@ fn measure(
                             }
                         }
                         Some(Event::Status(Status::Stopped)) | None => break,
-                        Some(Event::Status(_)) => {}
+                        Some(Event::Status(_) | Event::Attention(_)) => {}
                     }
                 }
                 n

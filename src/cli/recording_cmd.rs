@@ -13,7 +13,8 @@ pub enum RecordingCommand {
     /// Streams, formats, frames, duration and sequence gaps of a recording (reads every
     /// frame, so it works on files a crash cut short).
     Info(InfoArgs),
-    /// Write frames as PNG images.
+    /// Write frames as PNG images (and the attention stream, if recorded, as JSON lines:
+    /// `STREAM_attention.jsonl`).
     Export(ExportArgs),
     /// The recovery figure: zero random blocks of a copy of a recording and count the
     /// frames still read against the frames the damage touched (the file itself is not
@@ -147,7 +148,24 @@ fn info(args: InfoArgs) -> Result<()> {
         ]);
     }
     out.push_str(&table(&rows));
+    for j in &stats.json_channels {
+        out.push_str(&format!(
+            "{}: {} message(s) of {} (JSON)\n",
+            j.topic, j.messages, j.schema
+        ));
+    }
     print_out(&out)
+}
+
+/// Where `recording export` writes a JSON channel: `/cam/attention` → `cam_attention.jsonl`.
+fn jsonl_name(topic: &str) -> String {
+    let parts: Vec<&str> = topic.split('/').filter(|p| !p.is_empty()).collect();
+    format!("{}.jsonl", safe_file_name(&parts.join("_")))
+}
+
+/// The stream a JSON channel belongs to (`/cam/attention` → `cam`).
+fn json_stream(topic: &str) -> &str {
+    topic.trim_start_matches('/').split('/').next().unwrap_or("")
 }
 
 fn export(args: ExportArgs) -> Result<()> {
@@ -162,7 +180,40 @@ fn export(args: ExportArgs) -> Result<()> {
     let mut counts: Vec<u64> = Vec::new();
     let (mut written, mut corrupt) = (0u64, 0u64);
     let bar = bytes_bar(&args.file);
+    reader.keep_json(true);
+    let mut jsonl: Vec<Option<(PathBuf, std::io::BufWriter<std::fs::File>, u64)>> = Vec::new();
+    let mut write_json = |reader: &mut RecordingReader| -> Result<()> {
+        for m in reader.take_json() {
+            let Some(ch) = reader.json_channels().get(m.channel) else {
+                continue;
+            };
+            if args
+                .stream
+                .as_ref()
+                .is_some_and(|s| s != json_stream(&ch.topic))
+            {
+                continue;
+            }
+            if jsonl.len() <= m.channel {
+                jsonl.resize_with(m.channel + 1, || None);
+            }
+            let slot = &mut jsonl[m.channel];
+            if slot.is_none() {
+                let path = args.out_dir.join(jsonl_name(&ch.topic));
+                let file = std::fs::File::create(&path)
+                    .with_context(|| format!("creating {}", path.display()))?;
+                *slot = Some((path, std::io::BufWriter::new(file), 0));
+            }
+            if let Some((path, w, n)) = slot.as_mut() {
+                use std::io::Write;
+                writeln!(w, "{}", m.json).with_context(|| format!("writing {}", path.display()))?;
+                *n += 1;
+            }
+        }
+        Ok(())
+    };
     while let Some(rec) = reader.next_frame(&pool)? {
+        write_json(&mut reader)?;
         bar.set_position(reader.position());
         let Some((info, _)) = reader.stream_info(rec.stream) else {
             continue;
@@ -208,7 +259,15 @@ fn export(args: ExportArgs) -> Result<()> {
         )?;
         written += 1;
     }
+    write_json(&mut reader)?;
     bar.finish_and_clear();
+    let mut json_note = String::new();
+    for (path, mut w, n) in jsonl.into_iter().flatten() {
+        use std::io::Write;
+        w.flush()
+            .with_context(|| format!("writing {}", path.display()))?;
+        json_note.push_str(&format!(", {n} attention message(s) to {}", path.display()));
+    }
     if let Some(want) = &args.stream {
         let names: Vec<&str> = (0..reader.stream_count())
             .filter_map(|i| reader.stream_info(i).map(|(s, _)| s.name.as_str()))
@@ -227,7 +286,7 @@ fn export(args: ExportArgs) -> Result<()> {
     }
     let end = reader.end().cloned().unwrap_or(ReadEnd::Complete);
     print_out(&format!(
-        "wrote {written} PNG file(s) to {}{}; recording {end}\n",
+        "wrote {written} PNG file(s) to {}{json_note}{}; recording {end}\n",
         args.out_dir.display(),
         if corrupt > 0 {
             format!(", skipped {corrupt} undecodable frame(s)")

@@ -5,7 +5,10 @@ use super::views_cmd::{load_config, parse_interp};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
-use fovea::pipeline::{Event, Pipeline, PngSink, RecorderSink, Stats, Status};
+use fovea::attention::AttentionConfig;
+use fovea::pipeline::{
+    AttentionOutput, Event, Pipeline, PngSink, RecorderSink, Stats, Status, ATTENTION_STREAM,
+};
 use fovea::record::RecorderOptions;
 use fovea::remap::{Interp, PixelKind};
 use fovea::source::replay::{Pacing, ReplaySource};
@@ -66,9 +69,19 @@ pub struct RunArgs {
     /// Views in colour (Rgb8) instead of grey.
     #[arg(long)]
     rgb: bool,
-    /// Print the final statistics as JSON on stdout.
+    /// Print the final statistics as JSON on stdout (with --attention: one JSON object a
+    /// line, each frame's attention output, then the statistics).
     #[arg(long)]
     json: bool,
+    /// Run the attention stage on this Polar or Rf view (default `polar`) and print its
+    /// events live: one line per frame with events, on stdout. With --record it is
+    /// recorded too, with --out-dir drawn on the view.
+    #[arg(long, num_args = 0..=1, default_missing_value = "polar", value_name = "VIEW")]
+    attention: Option<String>,
+    /// The attention stage's settings (RON `AttentionConfig`; fields left out keep their
+    /// defaults).
+    #[arg(long, requires = "attention", value_name = "FILE.ron")]
+    attention_config: Option<PathBuf>,
     #[command(flatten)]
     camera: CameraArgs,
 }
@@ -216,6 +229,18 @@ pub fn run(args: RunArgs) -> Result<()> {
     if let Some(n) = args.frames {
         builder = builder.max_frames(n);
     }
+    if let Some(view) = &args.attention {
+        let config = match &args.attention_config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                ron::from_str::<AttentionConfig>(&text)
+                    .with_context(|| format!("{}: not an attention configuration", path.display()))?
+            }
+            None => AttentionConfig::default(),
+        };
+        builder = builder.attention(config, view);
+    }
     // A recording or scene as fast as possible: process every frame rather than drop.
     if matches!(args.pace, Pace::Fast) && !matches!(source, SourceSpec::V4l2(_)) {
         builder = builder.lossless(true);
@@ -232,8 +257,12 @@ pub fn run(args: RunArgs) -> Result<()> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         builder = builder.sink(Box::new(PngSink::new(dir, args.every)));
     }
-    // Status only (no views): the sinks take the frames.
-    let sub = builder.subscribe(Some(&[]), 64);
+    // Status only (no views; the attention stream when it runs): the sinks take the frames.
+    let sub = if args.attention.is_some() {
+        builder.subscribe(Some(&[ATTENTION_STREAM]), 256)
+    } else {
+        builder.subscribe(Some(&[]), 64)
+    };
     let pipeline = builder
         .start()
         .with_context(|| format!("starting the pipeline on {source}"))?;
@@ -255,7 +284,18 @@ pub fn run(args: RunArgs) -> Result<()> {
             eprintln!("fovea run: interrupted; stopping");
             break;
         }
-        if let Some(Event::Status(status)) = sub.recv_timeout(Duration::from_millis(100)) {
+        let event = sub.recv_timeout(Duration::from_millis(100));
+        if let Some(Event::Attention(out)) = &event {
+            if !out.events.is_empty() {
+                let line = if args.json {
+                    serde_json::to_string(&**out)?
+                } else {
+                    attention_line(out)
+                };
+                super::print_out(&format!("{line}\n"))?;
+            }
+        }
+        if let Some(Event::Status(status)) = event {
             match &status {
                 Status::Disconnected { reason } => {
                     eprintln!("fovea run: source lost ({reason}); reconnecting")
@@ -281,9 +321,57 @@ pub fn run(args: RunArgs) -> Result<()> {
             eprintln!("fovea run: {}", report.summary);
         }
     }
-    if args.json {
+    if args.attention.is_some() {
+        eprintln!(
+            "fovea run: attention stage: {} frames, {} failed, {} ms per frame",
+            stats.attention_out,
+            stats.attention_failed,
+            stats
+                .attention_ms_mean
+                .map_or("-".to_string(), |v| format!("{v:.2}"))
+        );
+    }
+    if args.json && args.attention.is_some() {
+        // JSON lines: the statistics as the last one.
+        super::print_out(&format!("{}\n", serde_json::to_string(&stats)?))?;
+    } else if args.json {
         super::print_json(&stats)?;
     }
     stats.result()?;
     Ok(())
+}
+
+/// One line for a frame with events: where to look, then every event (degrees).
+fn attention_line(out: &AttentionOutput) -> String {
+    let deg = f64::to_degrees;
+    let mut line = format!("frame {} ({}):", out.sequence, out.view);
+    match &out.attention {
+        Some(p) => line.push_str(&format!(
+            " look at θ {:.1}° φ {:.1}° (score {:.1});",
+            deg(p.theta),
+            deg(p.phi),
+            p.score
+        )),
+        None => line.push_str(" no attention point;"),
+    }
+    line.push_str(&format!(" {} event(s):", out.events.len()));
+    for e in &out.events {
+        line.push_str(&format!(
+            " [θ {:.1}°±{:.1} φ {:.1}°±{:.1} flow ({:.2}, {:.2})°/frame, {} cells, confidence {:.2}]",
+            deg(e.theta),
+            deg(e.extent_theta),
+            deg(e.phi),
+            deg(e.extent_phi),
+            deg(e.flow_theta),
+            deg(e.flow_phi),
+            e.cells,
+            e.confidence
+        ));
+    }
+    line.push_str(&format!(
+        " ego roll {:.2}°/frame scale {:+.4}",
+        deg(out.ego.dphi),
+        out.ego.scale
+    ));
+    line
 }

@@ -93,6 +93,11 @@ pub struct CameraConfig {
     /// PNG snapshots of the views: for a look at what the camera sees, not a recording.
     #[serde(default)]
     pub snapshots: Option<SnapshotConfig>,
+    /// The attention stage on one Polar or Rf view (`attention: Some((view: "polar"))`,
+    /// settings in `config: (…)`): published with the views, recorded with `record`,
+    /// drawn on `snapshots`. A change restarts the camera.
+    #[serde(default)]
+    pub attention: Option<crate::pipeline::AttentionSpec>,
 }
 
 /// PNG snapshots of a camera's views (`snapshots: Some((dir: "/var/lib/fovea/snapshots",
@@ -502,6 +507,29 @@ pub fn check(
                         known.join(", ")
                     ),
                 });
+            }
+        }
+        if let Some(spec) = &cam.attention {
+            match set.with_attention(spec) {
+                Ok(_) => {}
+                Err(ViewSetError::AttentionView { view, available }) => {
+                    return Err(DaemonConfigError::Invalid {
+                        path: path.to_path_buf(),
+                        line: locate(&text, Some(&camera), "attention"),
+                        field: format!("camera '{camera}': attention.view"),
+                        problem: format!(
+                            "no view named {view:?} in the camera's view set ({})",
+                            available.join(", ")
+                        ),
+                    });
+                }
+                Err(source) => {
+                    return Err(DaemonConfigError::ViewSet {
+                        path: path.to_path_buf(),
+                        camera: camera.clone(),
+                        source: Box::new(source),
+                    })
+                }
             }
         }
         cameras.push(CheckedCamera {

@@ -176,6 +176,7 @@ fn same_pipeline(a: &CameraConfig, b: &CameraConfig) -> bool {
         && a.realtime == b.realtime
         && a.record == b.record
         && a.snapshots == b.snapshots
+        && a.attention == b.attention
 }
 
 fn start_pipeline(
@@ -215,6 +216,9 @@ fn start_pipeline(
         let sink = RollingSink::new(rec.clone(), &cfg.name);
         recording = Some(sink.state());
         builder = builder.sink(Box::new(sink));
+    }
+    if let Some(spec) = &cfg.attention {
+        builder = builder.attention(spec.config.clone(), &spec.view);
     }
     if let Some(snap) = &cfg.snapshots {
         let views = match &snap.views {

@@ -55,7 +55,7 @@
 //!             println!("{} #{}: {}×{}", view.view, view.sequence, view.image.width, view.image.height)
 //!         }
 //!         Event::Status(Status::ViewsMissing { views }) => println!("no longer published: {views:?}"),
-//!         Event::Status(_) => {}
+//!         Event::Attention(_) | Event::Status(_) => {}
 //!     }
 //! }
 //! let stats = pipeline.stop();
@@ -63,6 +63,7 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
+mod attention;
 #[cfg(feature = "png")]
 mod png;
 mod process;
@@ -74,6 +75,7 @@ mod viewset;
 
 #[cfg(feature = "png")]
 pub use png::{save_png, PngError, PngSink};
+pub use attention::{AttentionOutput, AttentionPlan, AttentionSpec, ATTENTION_STREAM};
 pub use publisher::{SubscriberStats, Subscription};
 pub use sink::{
     RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, SinkStats, ViewFilter,
@@ -81,6 +83,7 @@ pub use sink::{
 pub use stats::{LatencyPartsMs, RunFailed, Stats};
 pub use viewset::{BuiltView, ViewSet, ViewSetError, ViewSetOptions, ViewsChange, MAX_VIEWS};
 
+use crate::attention::AttentionConfig;
 use crate::calib::{CalibError, Calibration};
 use crate::frame::{FourCc, Frame, FrameFormat, FramePool, PooledBuf};
 use crate::record::RecorderOptions;
@@ -185,6 +188,10 @@ pub enum Status {
 pub enum Event {
     /// A view frame.
     Frame(Arc<ViewFrame>),
+    /// The attention stage's output for one frame (when the pipeline runs it, see
+    /// [`PipelineBuilder::attention`]); to subscribers of every stream or of
+    /// [`ATTENTION_STREAM`].
+    Attention(Arc<AttentionOutput>),
     /// A status change.
     Status(Status),
 }
@@ -254,6 +261,7 @@ pub struct PipelineBuilder {
     parallel_views: bool,
     sinks: Vec<Box<dyn Sink>>,
     lossless: bool,
+    attention: Option<AttentionSpec>,
 }
 
 impl Default for PipelineBuilder {
@@ -271,6 +279,7 @@ impl Default for PipelineBuilder {
             parallel_views: true,
             sinks: Vec::new(),
             lossless: false,
+            attention: None,
         }
     }
 }
@@ -360,6 +369,19 @@ impl PipelineBuilder {
         self
     }
 
+    /// Run the attention stage ([`crate::attention`]) on the view named `view` (a Polar
+    /// or Rf view of the set) of every frame, after the views are rendered; its output goes
+    /// to subscribers as [`Event::Attention`] and to sinks that ask for it as
+    /// [`SinkItem::Attention`]. A view set without that view is a start error, and a
+    /// reconfiguration to one is rejected (see [`AttentionSpec`]).
+    pub fn attention(mut self, config: AttentionConfig, view: &str) -> Self {
+        self.attention = Some(AttentionSpec {
+            view: view.to_string(),
+            config,
+        });
+        self
+    }
+
     /// Subscribe before the pipeline starts, so the subscription sees every frame from the
     /// first (a subscription made on the running [`Pipeline`] sees what comes after it).
     pub fn subscribe(&self, views: Option<&[&str]>, depth: usize) -> Subscription {
@@ -402,6 +424,10 @@ impl PipelineBuilder {
             stream.format.height,
             self.options,
         )?;
+        let set = match &self.attention {
+            Some(spec) => set.with_attention(spec)?,
+            None => set,
+        };
         let publisher = self.publisher.clone();
         let counters = Arc::new(Mutex::new(Counters::new()));
         let stop = Arc::new(AtomicBool::new(false));
@@ -424,7 +450,7 @@ impl PipelineBuilder {
                 raw_feeds.push(feed.clone());
                 raw_depth += wants.depth.max(1);
             }
-            publisher.add_sink(wants.views.clone(), feed);
+            publisher.add_sink(wants.views.clone(), wants.attention, feed);
             let thread = {
                 let shared = shared.clone();
                 let publisher = publisher.clone();
@@ -461,7 +487,7 @@ impl PipelineBuilder {
         // Subscribers that were there before the start learn the stream now (then, if they
         // asked for views that are not in the set, that too); later ones when they subscribe.
         publisher.status(&Status::Streaming(stream.clone()));
-        publisher.set_views(set.names().map(String::from).collect());
+        publisher.set_views(set.published());
         let (tx, rx) = bounded::<Captured>(self.queue_depth);
         let format: CurrentFormat = Arc::new(Mutex::new(stream.format));
         let (control_tx, control_rx) = bounded::<Reload>(1);
@@ -470,6 +496,7 @@ impl PipelineBuilder {
             format: format.clone(),
             options: self.options,
             publisher: publisher.clone(),
+            attention: self.attention.clone(),
         };
         let capture = {
             let ring_slots = self.queue_depth + raw_depth + 4;
@@ -591,6 +618,7 @@ pub struct PipelineHandle {
     format: CurrentFormat,
     options: ViewSetOptions,
     publisher: Arc<Publisher>,
+    attention: Option<AttentionSpec>,
 }
 
 impl PipelineHandle {
@@ -602,7 +630,8 @@ impl PipelineHandle {
     /// on with the old ones; an invalid configuration is rejected with the old one still
     /// running. Returns once the processing thread has the new set: subscribers get
     /// `ViewsChanged` before its first frame, and a subscriber that asked for a view no
-    /// longer published gets `ViewsMissing`.
+    /// longer published gets `ViewsMissing`. The attention stage, if on, is rebuilt on
+    /// its view of the new set; a set without that view is rejected.
     pub fn reconfigure(
         &self,
         calibration: &Calibration,
@@ -621,8 +650,15 @@ impl PipelineHandle {
     }
 
     /// Swap in a view set built elsewhere (for another input size it is rebuilt for the
-    /// frames' size on the processing thread).
+    /// frames' size on the processing thread). A set without an attention stage gets the
+    /// pipeline's, if it runs one (an error if the set lacks its view).
     pub fn install(&self, set: ViewSet) -> Result<ViewsChange, ReconfigureError> {
+        let set = match (&self.attention, set.attention().is_some()) {
+            (Some(spec), false) => set
+                .with_attention(spec)
+                .map_err(ReconfigureError::Invalid)?,
+            _ => set,
+        };
         let (done, applied) = bounded(1);
         self.control
             .send_timeout(Reload { set, done }, Self::RELOAD_TIMEOUT)

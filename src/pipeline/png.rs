@@ -1,13 +1,93 @@
 //! [`PngSink`]: every Nth frame's views as PNG files (`fovea run --out-dir`, the daemon's
 //! `snapshots`), and [`save_png`], the one PNG writer of the crate (feature `png`).
 //!
+//! When the pipeline runs the attention stage, the view it runs on is also written with
+//! the stage's output drawn on it ([`draw_attention`]), as `attention-VIEW-SEQUENCE.png`
+//! (in colour: events' extents red, the attention point a green cross); the plain view
+//! is written as always.
+//!
 //! A file appears complete or not at all: it is written under a temporary name in the same
 //! directory and renamed at the end, so a full disk or a crash never leaves a truncated PNG
 //! under the real name (the temporary file is removed on error).
 
+use super::attention::AttentionOutput;
 use super::sink::{Sink, SinkError, SinkInput, SinkItem, SinkReport, ViewFilter};
+use super::ViewFrame;
 use crate::remap::{Image, PixelKind};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Snapshot views kept waiting for their frame's attention output: two frames' worth
+/// until the stage's view is known (from its first output), then only that view's.
+const PENDING: usize = 16;
+
+/// The view `image` (the one `out` was computed on) in colour with `out` drawn on it:
+/// each event's extent (θ ± extent, φ ± extent) as a red outline, the attention point as a
+/// green cross. Positions come from the view's grid ([`AttentionOutput::grid`]); an event
+/// outside it is not drawn.
+pub fn draw_attention(image: &Image, out: &AttentionOutput) -> Image {
+    let (w, h) = (image.width, image.height);
+    let mut rgb = vec![0u8; w * h * 3];
+    let ch = image.kind.channels();
+    for (px, dst) in image.data.chunks_exact(ch).zip(rgb.chunks_exact_mut(3)) {
+        let g = px.get(ch / 2).copied().unwrap_or(0);
+        let c = if ch == 3 { [px[0], px[1], px[2]] } else { [g; 3] };
+        dst.copy_from_slice(&c);
+    }
+    let mut put = |x: i64, y: i64, c: [u8; 3]| {
+        if y < 0 || y >= h as i64 || w == 0 {
+            return;
+        }
+        // Columns are azimuths: wrap around.
+        let x = x.rem_euclid(w as i64) as usize;
+        let i = (y as usize * w + x) * 3;
+        if let Some(p) = rgb.get_mut(i..i + 3) {
+            p.copy_from_slice(&c);
+        }
+    };
+    let grid = &out.grid;
+    let red = [255, 40, 40];
+    for e in &out.events {
+        let corners = [
+            grid.position_of(e.theta - e.extent_theta, e.phi - e.extent_phi),
+            grid.position_of(e.theta + e.extent_theta, e.phi + e.extent_phi),
+        ];
+        let centre = grid.position_of(e.theta, e.phi);
+        let (Some((cx, cy)), [lo, hi]) = (centre, corners) else {
+            continue;
+        };
+        // Rows of the extent (clamped to the grid when an edge falls outside it).
+        let ya = lo.map_or(cy, |p| p.1).floor() as i64;
+        let yb = hi.map_or(cy, |p| p.1).ceil() as i64;
+        // Columns: the half-extent in columns either side of the centre.
+        let half = (e.extent_phi / grid.dphi()).max(1.0);
+        let (xa, xb) = ((cx - half).floor() as i64, (cx + half).ceil() as i64);
+        let (ya, yb) = (ya.min(cy as i64 - 1), yb.max(cy as i64 + 1));
+        for x in xa..=xb {
+            put(x, ya, red);
+            put(x, yb, red);
+        }
+        for y in ya..=yb {
+            put(xa, y, red);
+            put(xb, y, red);
+        }
+    }
+    if let Some(p) = &out.attention {
+        if let Some((x, y)) = grid.position_of(p.theta, p.phi) {
+            let (x, y) = (x as i64, y as i64);
+            for d in -6..=6 {
+                put(x + d, y, [40, 255, 40]);
+                put(x, y + d, [40, 255, 40]);
+            }
+        }
+    }
+    Image {
+        data: rgb,
+        width: w,
+        height: h,
+        kind: PixelKind::Rgb8,
+    }
+}
 
 /// A PNG that could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -96,6 +176,11 @@ pub struct PngSink {
     every: u64,
     views: ViewFilter,
     written: u64,
+    attention: bool,
+    pending: Vec<Arc<ViewFrame>>,
+    /// The view the stage runs on, once its first output came.
+    attention_view: Option<Arc<str>>,
+    drawn: u64,
 }
 
 impl PngSink {
@@ -107,7 +192,42 @@ impl PngSink {
             every: every.max(1),
             views: ViewFilter::All,
             written: 0,
+            attention: true,
+            pending: Vec::with_capacity(PENDING),
+            attention_view: None,
+            drawn: 0,
         }
+    }
+
+    /// Whether to draw the attention stage's output on its view (default yes, when the
+    /// pipeline runs the stage).
+    pub fn attention(mut self, draw: bool) -> PngSink {
+        self.attention = draw;
+        self
+    }
+
+    fn draw(&mut self, out: &AttentionOutput) -> Result<(), SinkError> {
+        if self.attention_view.as_deref() != Some(&*out.view) {
+            self.attention_view = Some(out.view.clone());
+            self.pending.retain(|v| v.view == out.view);
+        }
+        let Some(i) = self
+            .pending
+            .iter()
+            .position(|v| v.sequence == out.sequence && v.view == out.view)
+        else {
+            return Ok(());
+        };
+        let view = self.pending.swap_remove(i);
+        // Older snapshots never got theirs (the stage failed on them): let them go.
+        self.pending.retain(|v| v.sequence > out.sequence);
+        let img = draw_attention(&view.image, out);
+        let path = self
+            .dir
+            .join(format!("attention-{}-{:06}.png", view.view, view.sequence));
+        save_png(&img, &path).map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
+        self.drawn += 1;
+        Ok(())
     }
 
     /// Only these views.
@@ -123,7 +243,12 @@ impl Sink for PngSink {
     }
 
     fn wants(&self) -> SinkInput {
-        SinkInput::views(self.views.clone(), 64)
+        let input = SinkInput::views(self.views.clone(), 64);
+        if self.attention {
+            input.with_attention()
+        } else {
+            input
+        }
     }
 
     fn open(&mut self, _stream: &crate::frame::StreamInfo) -> Result<(), SinkError> {
@@ -135,11 +260,24 @@ impl Sink for PngSink {
     }
 
     fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
-        let SinkItem::View(view) = item else {
-            return Ok(());
+        let view = match item {
+            SinkItem::View(view) => view,
+            SinkItem::Attention(out) => return self.draw(&out),
+            _ => return Ok(()),
         };
         if view.sequence % self.every != 0 {
             return Ok(());
+        }
+        if self
+            .attention_view
+            .as_ref()
+            .is_none_or(|a| *a == view.view)
+            && self.attention
+        {
+            if self.pending.len() >= PENDING {
+                self.pending.remove(0);
+            }
+            self.pending.push(view.clone());
         }
         // View names are checked to be plain file names when the view set is built.
         let path = self
@@ -152,9 +290,19 @@ impl Sink for PngSink {
     }
 
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        self.pending.clear();
+        let drawn = if self.drawn > 0 {
+            format!(" and {} with the attention stage's output drawn", self.drawn)
+        } else {
+            String::new()
+        };
         Ok(SinkReport {
-            kept: self.written,
-            summary: format!("wrote {} PNG views to {}", self.written, self.dir.display()),
+            kept: self.written + self.drawn,
+            summary: format!(
+                "wrote {} PNG views{drawn} to {}",
+                self.written,
+                self.dir.display()
+            ),
         })
     }
 }

@@ -15,8 +15,10 @@ use super::publisher::{lock, Publisher};
 use super::ring::ArcRing;
 use super::sink::chain;
 use super::stats::{Counters, LatencyParts};
+use super::attention::AttentionOutput;
 use super::viewset::{ViewSet, ViewsChange};
 use super::{Captured, Status, ViewFrame};
+use crate::attention::Attention;
 use crate::frame::decode::{as_packed, Decoder};
 use crate::frame::{Frame, FrameFormat};
 use crate::remap::{Image, ImageRef, PixelKind, RemapError};
@@ -143,6 +145,33 @@ struct State {
     decoded: Arc<Vec<u8>>,
     /// The last view failure reported (the next different one is reported too).
     last_failure: Option<String>,
+    /// The attention stage, when the set has one.
+    attention: Option<AttentionState>,
+}
+
+/// The running attention stage: a copy of the set's plan, its input of this frame, its
+/// recycled outputs.
+struct AttentionState {
+    index: usize,
+    name: Arc<str>,
+    max_events: usize,
+    grid: Arc<crate::attention::PolarGrid>,
+    stage: Attention,
+    ring: ArcRing<AttentionOutput>,
+    /// The view frame it runs on, kept from publication until the stage has read it.
+    input: Option<Arc<ViewFrame>>,
+}
+
+fn attention_for(set: &ViewSet) -> Option<AttentionState> {
+    set.attention().map(|plan| AttentionState {
+        index: plan.index,
+        name: plan.name.clone(),
+        max_events: plan.spec.config.max_events,
+        grid: Arc::new(plan.stage.grid().clone()),
+        stage: plan.stage.clone(),
+        ring: ArcRing::new(RING_SLOTS),
+        input: None,
+    })
 }
 
 fn rings_for(set: &ViewSet) -> Vec<ArcRing<ViewFrame>> {
@@ -160,6 +189,7 @@ impl ProcessCtx {
     pub(crate) fn run(self, rx: Receiver<Captured>) {
         let mut state = State {
             rings: rings_for(&self.set),
+            attention: attention_for(&self.set),
             set: self.set.clone(),
             failed_size: None,
             decoder: Decoder::new(),
@@ -213,13 +243,13 @@ impl ProcessCtx {
         let Reload { set, done } = reload;
         let change = ViewsChange::between(&state.set, &set);
         state.rings = rings_for(&set);
+        state.attention = attention_for(&set);
         state.set = Arc::new(set);
         state.failed_size = None;
         state.last_failure = None;
         self.count(|c| c.reconfigurations += 1);
         self.publisher.status(&Status::ViewsChanged(change.clone()));
-        self.publisher
-            .set_views(state.set.names().map(String::from).collect());
+        self.publisher.set_views(state.set.published());
         let _ = done.send(change);
     }
 
@@ -235,6 +265,7 @@ impl ProcessCtx {
         match state.set.for_size(size.0, size.1) {
             Ok(set) => {
                 state.rings = rings_for(&set);
+                state.attention = attention_for(&set);
                 state.set = Arc::new(set);
                 state.failed_size = None;
                 *lock(&self.format) = *format;
@@ -352,8 +383,17 @@ impl ProcessCtx {
             }
         }
         let latency = at.elapsed().as_nanos() as u64;
+        let attended = self.attend(state, &frame);
         let total = state.set.views().len();
         self.count(|c| {
+            match attended {
+                Some(Ok(ns)) => {
+                    c.attention_out += 1;
+                    c.attention_ns += ns;
+                }
+                Some(Err(())) => c.attention_failed += 1,
+                None => {}
+            }
             if ok == total {
                 c.frames_out += 1;
             } else {
@@ -384,6 +424,9 @@ impl ProcessCtx {
                     vf.published_unix_ns = crate::frame::unix_now_ns();
                 }
                 self.publisher.publish(&slot);
+                if let Some(a) = state.attention.as_mut().filter(|a| a.index == index) {
+                    a.input = Some(slot.clone());
+                }
                 true
             }
             Err(e) => {
@@ -403,10 +446,61 @@ impl ProcessCtx {
         ok
     }
 
+    /// Run the attention stage on its view of this frame (if the stage is on and the view
+    /// was rendered) and publish its output: `None` if it did not run, else its cost (ns)
+    /// or a failure (reported like a view's).
+    fn attend(&self, state: &mut State, frame: &Frame) -> Option<Result<u64, ()>> {
+        let a = state.attention.as_mut()?;
+        let input = a.input.take()?;
+        let started = std::time::Instant::now();
+        let slot = a.ring.take(|| {
+            Ok::<_, std::convert::Infallible>(AttentionOutput::empty(
+                a.name.clone(),
+                a.grid.clone(),
+                a.max_events,
+            ))
+        });
+        let Ok(mut slot) = slot;
+        let result = match a.stage.process(&input.image.as_ref()) {
+            Ok(out) => match Arc::get_mut(&mut slot) {
+                Some(o) => {
+                    o.fill(&out);
+                    o.sequence = frame.sequence;
+                    o.timestamp_ns = frame.timestamp_ns;
+                    o.arrival_unix_ns = frame.arrival_unix_ns;
+                    Ok(())
+                }
+                None => Err("internal: output slot shared".to_string()),
+            },
+            Err(e) => Err(chain(&e)),
+        };
+        drop(input);
+        match result {
+            Ok(()) => {
+                let ns = started.elapsed().as_nanos() as u64;
+                if let Some(o) = Arc::get_mut(&mut slot) {
+                    o.cost_ns = ns;
+                }
+                self.publisher.publish_attention(&slot);
+                a.ring.put(slot);
+                Some(Ok(ns))
+            }
+            Err(reason) => {
+                a.ring.put(slot);
+                let text = format!("the attention stage on view '{}': {reason}", a.name);
+                self.report_failure(state, text);
+                Some(Err(()))
+            }
+        }
+    }
+
     /// A view could not be rendered: counted by the caller; the cause goes to subscribers
     /// as `ViewsFailed` when it differs from the last one reported (not once per frame).
     fn view_failed(&self, state: &mut State, view: &str, reason: &str) {
-        let text = format!("view '{view}': {reason}");
+        self.report_failure(state, format!("view '{view}': {reason}"));
+    }
+
+    fn report_failure(&self, state: &mut State, text: String) {
         if state.last_failure.as_deref() != Some(text.as_str()) {
             tracing::debug!("{text}");
             self.publisher.status(&Status::ViewsFailed {
@@ -468,6 +562,7 @@ mod tests {
             decoder: Decoder::new(),
             decoded: Arc::new(Vec::new()),
             last_failure: None,
+            attention: None,
         };
         // An input the plan was not built for: the kernel refuses it.
         let short = Input::Decoded(Arc::new(vec![0u8; 100]));

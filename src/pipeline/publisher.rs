@@ -11,6 +11,7 @@
 //! never receive anything.
 
 use super::sink::{SinkItem, ViewFilter};
+use super::attention::{AttentionOutput, ATTENTION_STREAM};
 use super::{Event, Status, ViewFrame};
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -120,6 +121,7 @@ struct Subscriber {
 
 struct SinkSub {
     views: ViewFilter,
+    attention: bool,
     feed: Feed<SinkItem>,
 }
 
@@ -175,8 +177,12 @@ impl Publisher {
     }
 
     /// Feed a sink from now on.
-    pub(crate) fn add_sink(&self, views: ViewFilter, feed: Feed<SinkItem>) {
-        lock(&self.sinks).push(SinkSub { views, feed });
+    pub(crate) fn add_sink(&self, views: ViewFilter, attention: bool, feed: Feed<SinkItem>) {
+        lock(&self.sinks).push(SinkSub {
+            views,
+            attention,
+            feed,
+        });
     }
 
     /// Stop feeding every sink (their threads see the channel close once the capture
@@ -242,6 +248,25 @@ impl Publisher {
         for s in lock(&self.sinks).iter() {
             if s.views.accepts(&frame.view) {
                 s.feed.offer(SinkItem::View(frame.clone()));
+            }
+        }
+    }
+
+    /// Send an attention output to every subscriber of all streams or of `attention`, and
+    /// to every sink that asked for it, never blocking.
+    pub(crate) fn publish_attention(&self, out: &Arc<AttentionOutput>) {
+        for s in lock(&self.subs).iter() {
+            if s.views
+                .as_ref()
+                .is_some_and(|v| !v.iter().any(|n| n == ATTENTION_STREAM))
+            {
+                continue;
+            }
+            s.feed.offer(Event::Attention(out.clone()));
+        }
+        for s in lock(&self.sinks).iter() {
+            if s.attention {
+                s.feed.offer(SinkItem::Attention(out.clone()));
             }
         }
     }

@@ -11,10 +11,11 @@
 //! writer (`fovea run --out-dir`) is another implementation, and so will be the network
 //! publisher.
 
+use super::attention::AttentionOutput;
 use super::publisher::{lock, Feed};
 use super::{Status, ViewFrame};
 use crate::frame::Frame;
-use crate::record::{self, RecordError, Recorder, RecorderOptions, StreamId};
+use crate::record::{self, JsonChannelId, RecordError, Recorder, RecorderOptions, StreamId};
 use crate::source::StreamInfo;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -48,6 +49,8 @@ pub struct SinkInput {
     pub raw_frames: bool,
     /// Published views.
     pub views: ViewFilter,
+    /// The attention stage's output ([`SinkItem::Attention`]), when the pipeline runs it.
+    pub attention: bool,
     /// Items its channel holds before the oldest is dropped.
     pub depth: usize,
 }
@@ -58,6 +61,7 @@ impl SinkInput {
         SinkInput {
             raw_frames: true,
             views: ViewFilter::Nothing,
+            attention: false,
             depth,
         }
     }
@@ -67,8 +71,15 @@ impl SinkInput {
         SinkInput {
             raw_frames: false,
             views,
+            attention: false,
             depth,
         }
+    }
+
+    /// Also the attention stage's output.
+    pub fn with_attention(mut self) -> Self {
+        self.attention = true;
+        self
     }
 }
 
@@ -79,6 +90,8 @@ pub enum SinkItem {
     Frame(Arc<Frame>),
     /// A published view.
     View(Arc<ViewFrame>),
+    /// The attention stage's output for one frame.
+    Attention(Arc<AttentionOutput>),
     /// A status change.
     Status(Status),
 }
@@ -260,7 +273,10 @@ pub(crate) fn run_sink(
 /// frames) and the publisher (views, status).
 pub(crate) type SinkFeed = Feed<SinkItem>;
 
-/// Records the raw frames to an MCAP file (`fovea run --record`).
+/// Records the raw frames to an MCAP file (`fovea run --record`), and the attention
+/// stage's output, when the pipeline runs it, on a channel of its own (topic
+/// `/{stream}/attention`, JSON, schema [`record::ATTENTION_SCHEMA`]), opened at its first
+/// message.
 ///
 /// After a write error (a full disk, say) it stops, closes what it can, and reports how
 /// many frames the file actually holds, read back from it.
@@ -272,6 +288,10 @@ pub struct RecorderSink {
     written: u64,
     failed: bool,
     calibration: Option<String>,
+    stream_name: String,
+    attention: Option<JsonChannelId>,
+    attention_written: u64,
+    json: Vec<u8>,
 }
 
 impl RecorderSink {
@@ -285,6 +305,10 @@ impl RecorderSink {
             written: 0,
             failed: false,
             calibration: None,
+            stream_name: String::new(),
+            attention: None,
+            attention_written: 0,
+            json: Vec::with_capacity(4096),
         }
     }
 
@@ -314,10 +338,13 @@ impl Sink for RecorderSink {
     }
 
     fn wants(&self) -> SinkInput {
-        SinkInput::raw_frames(16)
+        let mut input = SinkInput::raw_frames(16);
+        input.attention = true;
+        input
     }
 
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
+        self.stream_name = stream.name.clone();
         let mut recorder = Recorder::create(&self.path, self.options.clone())?;
         let id = match &self.calibration {
             Some(reference) => {
@@ -333,8 +360,10 @@ impl Sink for RecorderSink {
     }
 
     fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
-        let SinkItem::Frame(frame) = item else {
-            return Ok(());
+        let frame = match item {
+            SinkItem::Frame(frame) => frame,
+            SinkItem::Attention(out) => return self.write_attention(&out),
+            _ => return Ok(()),
         };
         let (Some(rec), Some(id)) = (self.recorder.as_mut(), self.stream) else {
             return Err(SinkError::Other(format!(
@@ -377,9 +406,63 @@ impl Sink for RecorderSink {
                 }),
             };
         }
+        let attention = if self.attention.is_some() {
+            format!(" and {} attention messages", self.attention_written)
+        } else {
+            String::new()
+        };
         Ok(SinkReport {
             kept: self.written,
-            summary: format!("{}: {} frames recorded", self.path.display(), self.written),
+            summary: format!(
+                "{}: {} frames{attention} recorded",
+                self.path.display(),
+                self.written
+            ),
         })
+    }
+}
+
+impl RecorderSink {
+    fn write_attention(&mut self, out: &AttentionOutput) -> Result<(), SinkError> {
+        let Some(rec) = self.recorder.as_mut() else {
+            return Err(SinkError::Other(format!(
+                "{}: the recorder was not opened",
+                self.path.display()
+            )));
+        };
+        let channel = match self.attention {
+            Some(c) => c,
+            None => {
+                let mut meta = std::collections::BTreeMap::new();
+                meta.insert("fovea.stream".to_string(), self.stream_name.clone());
+                meta.insert("fovea.view".to_string(), out.view.to_string());
+                let topic = format!("/{}/attention", self.stream_name);
+                let c = rec
+                    .add_json_channel(
+                        &topic,
+                        record::ATTENTION_SCHEMA,
+                        record::ATTENTION_JSON_SCHEMA,
+                        &meta,
+                    )
+                    .inspect_err(|_| self.failed = true)?;
+                self.attention = Some(c);
+                c
+            }
+        };
+        self.json.clear();
+        serde_json::to_writer(&mut self.json, out)
+            .map_err(|e| SinkError::Other(format!("cannot encode the attention output: {e}")))?;
+        if let Err(e) = rec.write_json(
+            channel,
+            out.sequence as u32,
+            out.arrival_unix_ns,
+            out.timestamp_ns,
+            &self.json,
+        ) {
+            self.failed = true;
+            return Err(e.into());
+        }
+        self.attention_written += 1;
+        Ok(())
     }
 }

@@ -21,6 +21,10 @@ pub(crate) struct Counters {
     pub dropped_remap: u64,
     pub views_failed: u64,
     pub reconfigurations: u64,
+    pub attention_out: u64,
+    pub attention_failed: u64,
+    /// Total time the attention stage took, ns.
+    pub attention_ns: u64,
     /// Threads that panicked, one line each.
     pub failures: Vec<String>,
     pub timeouts: u64,
@@ -49,6 +53,9 @@ impl Counters {
             dropped_remap: 0,
             views_failed: 0,
             reconfigurations: 0,
+            attention_out: 0,
+            attention_failed: 0,
+            attention_ns: 0,
             failures: Vec::new(),
             timeouts: 0,
             disconnects: 0,
@@ -131,6 +138,10 @@ impl Counters {
             dropped_remap: self.dropped_remap,
             views_failed: self.views_failed,
             reconfigurations: self.reconfigurations,
+            attention_out: self.attention_out,
+            attention_failed: self.attention_failed,
+            attention_ms_mean: (self.attention_out > 0)
+                .then(|| self.attention_ns as f64 / self.attention_out as f64 / 1e6),
             source_dropped: self.source_dropped,
             source_corrupt: self.source_corrupt,
             timeouts: self.timeouts,
@@ -208,6 +219,12 @@ pub struct Stats {
     pub views_failed: u64,
     /// New view sets swapped in by `reconfigure`.
     pub reconfigurations: u64,
+    /// Frames the attention stage published an output for (0 when it is off).
+    pub attention_out: u64,
+    /// Frames it failed on (each cause also in a `ViewsFailed` status, once).
+    pub attention_failed: u64,
+    /// Its mean cost per frame on the processing thread, ms.
+    pub attention_ms_mean: Option<f64>,
     /// Frames the driver dropped before fovea saw them (sequence gaps).
     pub source_dropped: u64,
     /// Buffers the driver flagged as corrupt.

@@ -4,6 +4,7 @@
 //! A view set is immutable: reconfiguring a running pipeline builds a new one (off the
 //! processing thread) and swaps it in between two frames.
 
+use super::attention::{AttentionPlan, AttentionSpec, ATTENTION_STREAM};
 use super::for_frame;
 use crate::calib::{CalibError, Calibration};
 use crate::remap::{InputLayout, Interp, PixelKind, Remapper};
@@ -56,6 +57,23 @@ pub enum ViewSetError {
     /// a size cap), or a view could not be built.
     #[error(transparent)]
     View(#[from] ViewError),
+    /// The attention stage's view is not in the set.
+    #[error(
+        "the attention stage runs on view '{view}', which is not in the view set (views: {})",
+        .available.join(", ")
+    )]
+    AttentionView {
+        /// The view asked for.
+        view: String,
+        /// The views the set has.
+        available: Vec<String>,
+    },
+    /// A view takes the attention stream's name.
+    #[error("view '{ATTENTION_STREAM}': the name is the attention stream's while the stage is on; rename the view")]
+    AttentionName,
+    /// The stage cannot run on its view (not a polar layout) or a setting is out of range.
+    #[error(transparent)]
+    Attention(#[from] crate::attention::AttentionError),
 }
 
 /// One built view: its name, spec and kernel plan.
@@ -106,6 +124,7 @@ pub struct ViewSet {
     calibration: Calibration,
     config: ViewConfig,
     options: ViewSetOptions,
+    attention: Option<AttentionPlan>,
 }
 
 impl ViewSet {
@@ -158,12 +177,62 @@ impl ViewSet {
             calibration: calibration.clone(),
             config: config.clone(),
             options,
+            attention: None,
         })
     }
 
-    /// The same views and calibration for another input size.
+    /// The same set with the attention stage on the view `spec.view` (see
+    /// [`crate::pipeline::AttentionSpec`]): an error if the set has no such view, if it is
+    /// not a polar layout, if a setting is out of range, or if a view is named
+    /// `attention`.
+    pub fn with_attention(mut self, spec: &AttentionSpec) -> Result<ViewSet, ViewSetError> {
+        if self.contains(ATTENTION_STREAM) {
+            return Err(ViewSetError::AttentionName);
+        }
+        let Some(index) = self.views.iter().position(|v| v.name() == spec.view) else {
+            return Err(ViewSetError::AttentionView {
+                view: spec.view.clone(),
+                available: self.names().map(String::from).collect(),
+            });
+        };
+        let (w, h) = self.input;
+        let fitted = for_frame(&self.calibration, w, h).map_err(|source| {
+            ViewSetError::Calibration {
+                width: w,
+                height: h,
+                source,
+            }
+        })?;
+        let camera = fitted.camera();
+        let built = &self.views[index];
+        let view = View::new(built.spec(), &camera)?;
+        let plan = AttentionPlan::build(spec, index, built.name_arc().clone(), &view)?;
+        self.attention = Some(plan);
+        Ok(self)
+    }
+
+    /// The attention stage this set runs, if any.
+    pub fn attention(&self) -> Option<&AttentionPlan> {
+        self.attention.as_ref()
+    }
+
+    /// What subscribers are told is published: the views' names, and `attention` when the
+    /// stage is on.
+    pub(crate) fn published(&self) -> Vec<String> {
+        let mut names: Vec<String> = self.names().map(String::from).collect();
+        if self.attention.is_some() {
+            names.push(ATTENTION_STREAM.to_string());
+        }
+        names
+    }
+
+    /// The same views, calibration and attention stage for another input size.
     pub fn for_size(&self, width: u32, height: u32) -> Result<ViewSet, ViewSetError> {
-        ViewSet::build(&self.calibration, &self.config, width, height, self.options)
+        let set = ViewSet::build(&self.calibration, &self.config, width, height, self.options)?;
+        match &self.attention {
+            Some(plan) => set.with_attention(&plan.spec),
+            None => Ok(set),
+        }
     }
 
     /// The built views, in configuration order.

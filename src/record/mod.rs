@@ -52,9 +52,24 @@ mod writer;
 pub use damage::{damage_trial, DamageTrial};
 pub use meta::stream_metadata;
 pub use reader::{
-    Damage, FrameLocation, ReadEnd, RecordedFrame, RecordingReader, MAX_RECORD_BYTES,
+    Damage, FrameLocation, JsonChannel, JsonMessage, ReadEnd, RecordedFrame, RecordingReader,
+    MAX_RECORD_BYTES,
 };
-pub use writer::{Compression, Recorder, RecorderOptions, RecorderSummary, StreamId};
+pub use writer::{
+    Compression, JsonChannelId, Recorder, RecorderOptions, RecorderSummary, StreamId,
+};
+
+/// The schema name of the attention stream's channel (topic `/{stream}/attention`,
+/// message encoding `json`): one message per processed frame, the JSON form of
+/// `fovea::pipeline::AttentionOutput` (`sequence`, `timestamp_ns`, `arrival_unix_ns`,
+/// `view`, `frame`, `ego {dphi, scale}`, `threshold`, `attention {theta, phi, score}` or
+/// null, `events [{theta, phi, extent_theta, extent_phi, flow_theta, flow_phi, cells,
+/// score, confidence}]`, `cost_ns`; angles in radians). Its log time is the frame's arrival,
+/// its publish time the frame's driver timestamp.
+pub const ATTENTION_SCHEMA: &str = "fovea.Attention";
+
+/// The JSON Schema written with [`ATTENTION_SCHEMA`].
+pub const ATTENTION_JSON_SCHEMA: &str = r#"{"title":"fovea.Attention","type":"object","properties":{"sequence":{"type":"integer"},"timestamp_ns":{"type":"integer"},"arrival_unix_ns":{"type":"integer"},"view":{"type":"string"},"frame":{"type":"integer"},"ego":{"type":"object","properties":{"dphi":{"type":"number"},"scale":{"type":"number"}}},"threshold":{"type":"number"},"attention":{"type":["object","null"],"properties":{"theta":{"type":"number"},"phi":{"type":"number"},"score":{"type":"number"}}},"events":{"type":"array","items":{"type":"object","properties":{"theta":{"type":"number"},"phi":{"type":"number"},"extent_theta":{"type":"number"},"extent_phi":{"type":"number"},"flow_theta":{"type":"number"},"flow_phi":{"type":"number"},"cells":{"type":"integer"},"score":{"type":"number"},"confidence":{"type":"number"}}}},"cost_ns":{"type":"integer"}}}"#;
 
 use crate::error::Chain;
 use crate::frame::{Frame, FrameFormat, FramePool, SequenceTracker, SourceStats, StreamInfo};
@@ -216,6 +231,9 @@ pub struct RecordingStats {
     pub skipped_messages: u64,
     /// Metadata records (name → map).
     pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// Channels of JSON messages (the attention stream, [`ATTENTION_SCHEMA`]) with their
+    /// message counts; empty for a recording of frames only.
+    pub json_channels: Vec<JsonChannel>,
 }
 
 /// Read a whole recording and gather its figures (works on truncated files too). Calls
@@ -270,6 +288,7 @@ pub fn scan(path: &Path, mut progress: impl FnMut(u64)) -> Result<RecordingStats
         damage: reader.damage().to_vec(),
         skipped_messages: reader.skipped_messages(),
         metadata: reader.metadata().to_vec(),
+        json_channels: reader.json_channels().to_vec(),
     })
 }
 

@@ -161,6 +161,35 @@ pub struct Damage {
 
 struct Channel {
     stream: Option<usize>,
+    /// A JSON channel (the attention stream): its index in `json`.
+    json: Option<usize>,
+}
+
+/// A channel of JSON messages in a recording (fovea writes the attention stream as one:
+/// topic `/{stream}/attention`, schema [`super::ATTENTION_SCHEMA`]).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct JsonChannel {
+    /// Its topic.
+    pub topic: String,
+    /// Its schema's name.
+    pub schema: String,
+    /// Messages read so far.
+    pub messages: u64,
+}
+
+/// One message of a JSON channel.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct JsonMessage {
+    /// Index of its channel in [`RecordingReader::json_channels`].
+    pub channel: usize,
+    /// The message's sequence number.
+    pub sequence: u32,
+    /// Its log time (fovea: the frame's arrival, Unix ns).
+    pub log_time: u64,
+    /// Its publish time (fovea: the frame's driver timestamp, monotonic ns).
+    pub publish_time: u64,
+    /// The JSON text.
+    pub json: String,
 }
 
 struct Stream {
@@ -201,6 +230,10 @@ pub struct RecordingReader {
     streams: Vec<Stream>,
     pending: VecDeque<Pending>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
+    json: Vec<JsonChannel>,
+    /// Messages of JSON channels kept for [`RecordingReader::take_json`] (only when asked).
+    keep_json: bool,
+    json_kept: Vec<JsonMessage>,
     end: Option<ReadEnd>,
     after_data_end: bool,
     skipped_chunks: u64,
@@ -251,6 +284,9 @@ impl RecordingReader {
             skipped_chunks: 0,
             crc_failed_chunks: 0,
             skipped_messages: 0,
+            json: Vec::new(),
+            keep_json: false,
+            json_kept: Vec::new(),
             damage: Vec::new(),
         };
         let mut magic = Vec::new();
@@ -290,6 +326,10 @@ impl RecordingReader {
         for s in &mut self.streams {
             s.seq = SequenceTracker::new();
         }
+        for j in &mut self.json {
+            j.messages = 0;
+        }
+        self.json_kept.clear();
         Ok(())
     }
 
@@ -379,7 +419,46 @@ impl RecordingReader {
         }
     }
 
+    /// The JSON channels seen so far (the attention stream, …) with their message counts;
+    /// their messages are not frames and are not counted as skipped.
+    pub fn json_channels(&self) -> &[JsonChannel] {
+        &self.json
+    }
+
+    /// Keep the messages of JSON channels as they are read, for
+    /// [`take_json`](Self::take_json) (off by default: a replay does not hoard them).
+    pub fn keep_json(&mut self, keep: bool) {
+        self.keep_json = keep;
+    }
+
+    /// The JSON messages read since the last call (with [`keep_json`](Self::keep_json)).
+    pub fn take_json(&mut self) -> Vec<JsonMessage> {
+        std::mem::take(&mut self.json_kept)
+    }
+
     fn frame_from(&mut self, p: Pending, pool: &FramePool) -> Option<RecordedFrame> {
+        if let Some(j) = self.channels.get(&p.channel).and_then(|c| c.json) {
+            let text = self
+                .recs
+                .get(p.data.clone())
+                .and_then(|d| std::str::from_utf8(d).ok());
+            match (text, self.json.get_mut(j)) {
+                (Some(text), Some(ch)) => {
+                    ch.messages += 1;
+                    if self.keep_json {
+                        self.json_kept.push(JsonMessage {
+                            channel: j,
+                            sequence: p.head.sequence,
+                            log_time: p.head.log_time,
+                            publish_time: p.head.publish_time,
+                            json: text.to_string(),
+                        });
+                    }
+                }
+                _ => self.skipped_messages += 1,
+            }
+            return None;
+        }
         let Some(stream) = self.channels.get(&p.channel).and_then(|c| c.stream) else {
             self.skipped_messages += 1;
             return None;
@@ -1063,15 +1142,31 @@ impl RecordingReader {
         {
             return;
         }
-        let schema = self.schemas.get(&ch.schema_id).map(String::as_str);
-        let stream = match schema {
+        let schema = self.schemas.get(&ch.schema_id).cloned();
+        let stream = match schema.as_deref() {
             Some(s @ (RAW_IMAGE | COMPRESSED_IMAGE)) if ch.message_encoding == "protobuf" => {
                 let compressed = s == COMPRESSED_IMAGE;
                 Some(self.stream_for(ch.topic, &ch.metadata, compressed))
             }
             _ => None,
         };
-        self.channels.insert(ch.id, Channel { stream });
+        let json = match schema {
+            Some(name) if stream.is_none() && ch.message_encoding == "json" => {
+                Some(match self.json.iter().position(|j| j.topic == ch.topic) {
+                    Some(i) => i,
+                    None => {
+                        self.json.push(JsonChannel {
+                            topic: ch.topic.to_string(),
+                            schema: name,
+                            messages: 0,
+                        });
+                        self.json.len() - 1
+                    }
+                })
+            }
+            _ => None,
+        };
+        self.channels.insert(ch.id, Channel { stream, json });
     }
 
     /// The stream of `topic`, added if new (a rewind, or the summary, shows the same
@@ -1113,6 +1208,7 @@ impl RecordingReader {
             id,
             Channel {
                 stream: Some(stream),
+                json: None,
             },
         );
     }

@@ -92,6 +92,10 @@ struct Stream {
     frames: u64,
 }
 
+/// A JSON channel of a [`Recorder`] (see [`Recorder::add_json_channel`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct JsonChannelId(u16);
+
 /// Writes frames to an MCAP file, exclusively: see [`Recorder::create`]. Dropping it
 /// without [`Recorder::finish`] still writes the summary and renames the file into place
 /// (best effort) when it holds frames; a killed process leaves its `.part` file, which the
@@ -344,6 +348,53 @@ impl Recorder {
             frames: 0,
         });
         Ok(StreamId(self.streams.len() - 1))
+    }
+
+    /// Add a channel of JSON messages (message encoding `json`, schema encoding
+    /// `jsonschema` with `schema` as the schema text): the attention stream, say.
+    pub fn add_json_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema: &str,
+        metadata: &std::collections::BTreeMap<String, String>,
+    ) -> Result<JsonChannelId, RecordError> {
+        let w = self.writer()?;
+        let result = (|| {
+            let schema_id = w.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+            w.add_channel(schema_id, topic, "json", metadata)
+        })();
+        result.map(JsonChannelId).map_err(|e| self.mcap_err(e))
+    }
+
+    /// Write one JSON message to `channel` (`log_time` Unix ns, `publish_time` the
+    /// driver's clock, as for frames). Counts as written data for the drop-time rule
+    /// (a recording holding only these is still finished and kept).
+    pub fn write_json(
+        &mut self,
+        channel: JsonChannelId,
+        sequence: u32,
+        log_time: u64,
+        publish_time: u64,
+        json: &[u8],
+    ) -> Result<(), RecordError> {
+        let msg_header = mcap::records::MessageHeader {
+            channel_id: channel.0,
+            sequence,
+            log_time,
+            publish_time,
+        };
+        let Some(w) = self.writer.as_mut() else {
+            return Err(RecordError::Usage {
+                path: self.path.clone(),
+                reason: "recorder already finished".into(),
+            });
+        };
+        w.write_to_known_channel(&msg_header, json)
+            .map_err(|source| RecordError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
     }
 
     /// Write one frame to `stream`. Its pixel format and size must be the stream's (a
