@@ -46,9 +46,133 @@ pub struct PipelineArgs {
     /// Skip the as-fast-as-possible runs and the soak (paced figures only).
     #[arg(long)]
     paced_only: bool,
+    /// Frames of each with/without run of the attention cost (1280×960, as fast as
+    /// possible; 0: skip it).
+    #[arg(long, default_value_t = 200)]
+    attention_frames: u64,
+    /// Only the attention cost.
+    #[arg(long)]
+    attention_only: bool,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
+}
+
+/// The attention stage's cost: the 1280×960 recording replayed as fast as possible with
+/// the default views, with and without the stage on the polar view, runs alternated
+/// (without, with, without, with, …) in the same process; frame time = 1 / fps.
+#[derive(Debug, Serialize)]
+struct AttentionCost {
+    input: String,
+    /// Frames per run.
+    frames: u64,
+    /// Runs of each kind.
+    runs: usize,
+    /// The stage's settings.
+    config: fovea::attention::AttentionConfig,
+    /// Median frame time without the stage, ms.
+    frame_ms_without: f64,
+    /// Median frame time with it, ms.
+    frame_ms_with: f64,
+    /// with / without − 1 (target ≤ 0.15).
+    added: f64,
+    /// The stage's own mean time per frame on the processing thread, ms (from the
+    /// pipeline's statistics), and over the frame time without it.
+    stage_ms: f64,
+    stage_over_frame: f64,
+    /// Load average (1 min) before and after.
+    load: (f64, f64),
+}
+
+fn loadavg() -> f64 {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|t| t.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(f64::NAN)
+}
+
+/// Frame time (ms) of one as-fast-as-possible lossless run, and the stage's mean ms.
+fn attention_run(
+    input: &Path,
+    calib: &Calibration,
+    frames: u64,
+    attention: Option<&fovea::attention::AttentionConfig>,
+) -> Result<(f64, Option<f64>)> {
+    let mut options = OpenOptions::default();
+    options.replay.pacing = Pacing::AsFastAsPossible;
+    options.replay.looping = true;
+    let mut b = Pipeline::builder()
+        .source(SourceSpec::Replay(input.to_path_buf()), options)
+        .calibration(calib.clone())
+        .max_frames(frames)
+        .lossless(true);
+    if let Some(c) = attention {
+        b = b.attention(c.clone(), "polar");
+    }
+    let sub = b.subscribe(None, 64);
+    let t0 = Instant::now();
+    let pipeline = b
+        .start()
+        .with_context(|| format!("replaying {}", input.display()))?;
+    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
+        if let Event::Status(Status::Stopped) = e {
+            break;
+        }
+    }
+    let seconds = t0.elapsed().as_secs_f64();
+    let stats = pipeline.stop();
+    stats.result()?;
+    Ok((
+        seconds * 1e3 / stats.frames_out.max(1) as f64,
+        stats.attention_ms_mean,
+    ))
+}
+
+fn attention_cost(calib: &Calibration, frames: u64) -> Result<AttentionCost> {
+    let input = data_file(INPUTS[1])?;
+    let config = fovea::attention::AttentionConfig::default();
+    let load0 = loadavg();
+    let runs = 3;
+    let (mut without, mut with, mut stage) = (Vec::new(), Vec::new(), Vec::new());
+    for i in 0..runs {
+        eprintln!(
+            "bench pipeline: attention cost, run {} of {runs}, {frames} frames without and with",
+            i + 1
+        );
+        without.push(attention_run(&input, calib, frames, None)?.0);
+        let (ms, st) = attention_run(&input, calib, frames, Some(&config))?;
+        with.push(ms);
+        stage.push(st.unwrap_or(f64::NAN));
+    }
+    let (fw, fa, st) = (median(&mut without), median(&mut with), median(&mut stage));
+    Ok(AttentionCost {
+        input: INPUTS[1].to_string(),
+        frames,
+        runs,
+        config,
+        frame_ms_without: fw,
+        frame_ms_with: fa,
+        added: fa / fw - 1.0,
+        stage_ms: st,
+        stage_over_frame: st / fw,
+        load: (load0, loadavg()),
+    })
+}
+
+fn print_attention(c: &AttentionCost) -> Result<()> {
+    print_out(&format!(
+        "attention stage cost ({}, default views, stage on polar, {} runs of {} frames each          way, alternated, as fast as possible): frame time {:.2} ms without, {:.2} ms with:          +{:.1} % (target ≤ 15 %); the stage itself {:.2} ms a frame = {:.1} % of the frame          time without it; load {:.1} → {:.1}\n",
+        c.input,
+        c.runs,
+        c.frames,
+        c.frame_ms_without,
+        c.frame_ms_with,
+        c.added * 100.0,
+        c.stage_ms,
+        c.stage_over_frame * 100.0,
+        c.load.0,
+        c.load.1
+    ))
 }
 
 /// The paced figures: latency at 30 fps against the kernels, and reloads.
@@ -121,6 +245,7 @@ struct Report {
     fps_ratio_8_over_1: Vec<(String, f64)>,
     soak: Option<Soak>,
     paced: Paced,
+    attention: Option<AttentionCost>,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -412,6 +537,15 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         anyhow::bail!("--frames, --paced-frames and --soak-frames must be at least 1");
     }
     let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION)?)?;
+    if args.attention_only {
+        anyhow::ensure!(args.attention_frames > 0, "--attention-only needs --attention-frames ≥ 1");
+        let c = attention_cost(&calib, args.attention_frames)?;
+        return if args.json {
+            print_json(&c)
+        } else {
+            print_attention(&c)
+        };
+    }
     let mut runs = Vec::new();
     let mut ratios = Vec::new();
     let fast_inputs: &[&str] = if args.paced_only { &[] } else { &INPUTS };
@@ -474,11 +608,16 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         args.paced_frames,
         args.reloads,
     )?;
+    let attention = match args.attention_frames {
+        0 => None,
+        n => Some(attention_cost(&calib, n)?),
+    };
     let report = Report {
         runs,
         fps_ratio_8_over_1: ratios,
         soak,
         paced,
+        attention,
     };
     if args.json {
         return print_json(&report);
@@ -575,5 +714,9 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         r.max_delay_intervals_around_reload,
         r.max_delay_intervals_overall,
     ));
-    print_out(&text)
+    print_out(&text)?;
+    match &report.attention {
+        Some(c) => print_attention(c),
+        None => Ok(()),
+    }
 }

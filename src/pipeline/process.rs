@@ -325,8 +325,16 @@ impl ProcessCtx {
         let mut pending = 0usize;
         let mut ok = 0usize;
         let set = state.set.clone();
-        for &i in set.order() {
-            let view = &set.views()[i];
+        // The attention stage's view first (its stage then runs while the rest render),
+        // the others costliest first.
+        let first = state.attention.as_ref().map(|a| a.index);
+        let order = first
+            .into_iter()
+            .chain(set.order().iter().copied().filter(|&i| Some(i) != first));
+        for i in order {
+            let Some(view) = set.views().get(i) else {
+                continue;
+            };
             let slot = state.rings[i].take(|| {
                 let (w, h) = view.size();
                 Image::new(w, h, layout.kind).map(|image| ViewFrame {
@@ -368,22 +376,33 @@ impl ProcessCtx {
                 }
             }
         }
-        // Render what the workers have not taken yet, then collect theirs.
+        // Publish what is done, render what the workers have not taken yet, then collect
+        // theirs; the attention stage as soon as its view is published (while the workers
+        // render the rest).
+        let mut attended = None;
         while pending > 0 {
-            let done = match jobs_rx.try_recv() {
-                Ok(job) => run_job(job),
-                Err(_) => match done_rx.recv() {
-                    Ok(done) => done,
-                    Err(_) => break,
+            let done = match done_rx.try_recv() {
+                Ok(done) => done,
+                Err(_) => match jobs_rx.try_recv() {
+                    Ok(job) => run_job(job),
+                    Err(_) => match done_rx.recv() {
+                        Ok(done) => done,
+                        Err(_) => break,
+                    },
                 },
             };
             pending -= 1;
             if self.finish_view(state, done, at) {
                 ok += 1;
             }
+            if attended.is_none() {
+                attended = self.attend(state, &frame);
+            }
         }
         let latency = at.elapsed().as_nanos() as u64;
-        let attended = self.attend(state, &frame);
+        if attended.is_none() {
+            attended = self.attend(state, &frame);
+        }
         let total = state.set.views().len();
         self.count(|c| {
             match attended {
