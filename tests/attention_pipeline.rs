@@ -134,7 +134,9 @@ fn the_stage_delivers_events_to_a_subscriber_and_to_sinks_that_ask() {
     assert!(stats.attention_ms_mean.is_some_and(|ms| ms > 0.0));
     // In frame order, with the frames' sequence and timestamps.
     assert!(outputs.windows(2).all(|w| w[0].sequence < w[1].sequence));
-    assert!(outputs.windows(2).all(|w| w[0].timestamp_ns < w[1].timestamp_ns));
+    assert!(outputs
+        .windows(2)
+        .all(|w| w[0].timestamp_ns < w[1].timestamp_ns));
     assert!(outputs[0].events.is_empty(), "the first frame only starts");
     // The patch (θ 35°, φ 30° and moving to larger φ) is found on most frames.
     let near = outputs
@@ -190,7 +192,10 @@ fn a_view_set_without_the_stages_view_is_refused_at_start_and_on_reconfigure() {
     // A Cartesian view cannot feed it.
     let e = start("whole", ViewConfig::default()).err().unwrap();
     let text = fovea::error::Chain(&e).to_string();
-    assert!(text.contains("view 'whole' cannot feed the attention stage"), "{text}");
+    assert!(
+        text.contains("view 'whole' cannot feed the attention stage"),
+        "{text}"
+    );
     // A view may not take the stream's name.
     let mut named = ViewConfig::default();
     named.views[0].name = Some(ATTENTION_STREAM.into());
@@ -207,7 +212,9 @@ fn a_view_set_without_the_stages_view_is_refused_at_start_and_on_reconfigure() {
         views: vec![ViewSpec::new(ViewKind::Fovea { size: Some(48) })],
         ..ViewConfig::default()
     };
-    let e = pipeline.reconfigure(&calibration(), &fovea_only).unwrap_err();
+    let e = pipeline
+        .reconfigure(&calibration(), &fovea_only)
+        .unwrap_err();
     assert!(
         matches!(
             &e,
@@ -238,7 +245,10 @@ fn a_view_set_without_the_stages_view_is_refused_at_start_and_on_reconfigure() {
     pipeline.reconfigure(&calibration(), &smaller).unwrap();
     let deadline = std::time::Instant::now() + Duration::from_secs(60);
     loop {
-        assert!(std::time::Instant::now() < deadline, "no output of the new stage");
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no output of the new stage"
+        );
         let out = got(&sub);
         if out.grid.width() == 256 {
             break;
@@ -280,7 +290,10 @@ fn the_attention_stream_is_recorded_and_read_back_and_a_plain_recording_reads_as
     let stats = scan(&with, |_| {}).unwrap();
     assert_eq!(stats.streams.len(), 1);
     assert_eq!(stats.streams[0].frames, 8);
-    assert_eq!(stats.skipped_messages, 0, "attention messages are not frames");
+    assert_eq!(
+        stats.skipped_messages, 0,
+        "attention messages are not frames"
+    );
     assert_eq!(stats.json_channels.len(), 1);
     let ch = &stats.json_channels[0];
     assert!(ch.topic.ends_with("/attention"), "{}", ch.topic);
@@ -316,24 +329,14 @@ fn the_attention_stream_is_recorded_and_read_back_and_a_plain_recording_reads_as
     assert_eq!(plain_stats.streams[0].frames, 8);
 
     // The CLI: info names the channel, export writes its JSON lines.
-    let out = String::from_utf8(
-        fovea()
-            .args(["recording", "info"])
-            .arg(&with)
-            .ok_stdout(),
-    )
-    .unwrap();
+    let out =
+        String::from_utf8(fovea().args(["recording", "info"]).arg(&with).ok_stdout()).unwrap();
     assert!(
         out.contains("/attention: 8 message(s) of fovea.Attention"),
         "{out}"
     );
-    let plain_out = String::from_utf8(
-        fovea()
-            .args(["recording", "info"])
-            .arg(&plain)
-            .ok_stdout(),
-    )
-    .unwrap();
+    let plain_out =
+        String::from_utf8(fovea().args(["recording", "info"]).arg(&plain).ok_stdout()).unwrap();
     assert!(!plain_out.contains("attention"), "{plain_out}");
     let export = dir.path().join("export");
     let out = String::from_utf8(
@@ -390,16 +393,21 @@ fn fovea_run_attention_prints_the_events_live_and_draws_them_on_snapshots() {
     let drawn = snaps.join("attention-polar-000005.png");
     assert!(drawn.exists(), "{names:?}");
     let img = image::open(&drawn).unwrap().to_rgb8();
-    let red = img
-        .pixels()
-        .filter(|p| p.0 == [255, 40, 40])
-        .count();
+    let red = img.pixels().filter(|p| p.0 == [255, 40, 40]).count();
     assert!(red > 10, "the events' extents are drawn ({red} red pixels)");
 
     // JSON lines: each frame's output, the statistics last.
     let out = String::from_utf8(
         fovea()
-            .args(["run", "--pace", "fast", "--frames", "6", "--attention", "polar"])
+            .args([
+                "run",
+                "--pace",
+                "fast",
+                "--frames",
+                "6",
+                "--attention",
+                "polar",
+            ])
             .args(["--json", "--source", &source])
             .ok_stdout(),
     )
@@ -417,12 +425,31 @@ fn fovea_run_attention_prints_the_events_live_and_draws_them_on_snapshots() {
 
     // A view that cannot feed it, or none of that name: a clear error.
     let e = fovea()
-        .args(["run", "--pace", "fast", "--frames", "2", "--attention", "whole"])
+        .args([
+            "run",
+            "--pace",
+            "fast",
+            "--frames",
+            "2",
+            "--attention",
+            "whole",
+        ])
         .args(["--source", &source])
         .failed_stderr();
-    assert!(e.contains("view 'whole' cannot feed the attention stage"), "{e}");
+    assert!(
+        e.contains("view 'whole' cannot feed the attention stage"),
+        "{e}"
+    );
     let e = fovea()
-        .args(["run", "--pace", "fast", "--frames", "2", "--attention", "polr"])
+        .args([
+            "run",
+            "--pace",
+            "fast",
+            "--frames",
+            "2",
+            "--attention",
+            "polr",
+        ])
         .args(["--source", &source])
         .failed_stderr();
     assert!(e.contains("'polr', which is not in the view set"), "{e}");
@@ -457,7 +484,13 @@ fn the_daemon_checks_its_attention_option_like_snapshots() {
     write("Some((view: \"polar\", config: (threshold: 5.0)))");
     let checked = fovea::daemon::check(&cfg, &[]).unwrap();
     assert_eq!(
-        checked.cameras[0].config.attention.as_ref().unwrap().config.threshold,
+        checked.cameras[0]
+            .config
+            .attention
+            .as_ref()
+            .unwrap()
+            .config
+            .threshold,
         5.0
     );
     // --check says the same.

@@ -538,7 +538,10 @@ pub fn run(args: PipelineArgs) -> Result<()> {
     }
     let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION)?)?;
     if args.attention_only {
-        anyhow::ensure!(args.attention_frames > 0, "--attention-only needs --attention-frames ≥ 1");
+        anyhow::ensure!(
+            args.attention_frames > 0,
+            "--attention-only needs --attention-frames ≥ 1"
+        );
         let c = attention_cost(&calib, args.attention_frames)?;
         return if args.json {
             print_json(&c)

@@ -165,7 +165,11 @@ fn jsonl_name(topic: &str) -> String {
 
 /// The stream a JSON channel belongs to (`/cam/attention` → `cam`).
 fn json_stream(topic: &str) -> &str {
-    topic.trim_start_matches('/').split('/').next().unwrap_or("")
+    topic
+        .trim_start_matches('/')
+        .split('/')
+        .next()
+        .unwrap_or("")
 }
 
 fn export(args: ExportArgs) -> Result<()> {

@@ -4,8 +4,8 @@ use super::camera_args::CameraArgs;
 use super::views_cmd::{load_config, parse_interp};
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use fovea::calib::Calibration;
 use fovea::attention::AttentionConfig;
+use fovea::calib::Calibration;
 use fovea::pipeline::{
     AttentionOutput, Event, Pipeline, PngSink, RecorderSink, Stats, Status, ATTENTION_STREAM,
 };
@@ -234,8 +234,9 @@ pub fn run(args: RunArgs) -> Result<()> {
             Some(path) => {
                 let text = std::fs::read_to_string(path)
                     .with_context(|| format!("reading {}", path.display()))?;
-                ron::from_str::<AttentionConfig>(&text)
-                    .with_context(|| format!("{}: not an attention configuration", path.display()))?
+                ron::from_str::<AttentionConfig>(&text).with_context(|| {
+                    format!("{}: not an attention configuration", path.display())
+                })?
             }
             None => AttentionConfig::default(),
         };

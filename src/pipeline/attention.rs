@@ -22,8 +22,7 @@
 //! [`ViewSetError::AttentionView`]: super::ViewSetError::AttentionView
 
 use crate::attention::{
-    Attention, AttentionConfig, AttentionFrame, AttentionPoint, EgoMotion, MotionEvent,
-    PolarGrid,
+    Attention, AttentionConfig, AttentionFrame, AttentionPoint, EgoMotion, MotionEvent, PolarGrid,
 };
 use crate::view::View;
 use serde::{Deserialize, Serialize, Serializer};

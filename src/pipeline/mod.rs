@@ -73,9 +73,9 @@ mod sink;
 mod stats;
 mod viewset;
 
+pub use attention::{AttentionOutput, AttentionPlan, AttentionSpec, ATTENTION_STREAM};
 #[cfg(feature = "png")]
 pub use png::{save_png, PngError, PngSink};
-pub use attention::{AttentionOutput, AttentionPlan, AttentionSpec, ATTENTION_STREAM};
 pub use publisher::{SubscriberStats, Subscription};
 pub use sink::{
     RecorderSink, Sink, SinkError, SinkInput, SinkItem, SinkReport, SinkStats, ViewFilter,

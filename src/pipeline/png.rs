@@ -31,7 +31,11 @@ pub fn draw_attention(image: &Image, out: &AttentionOutput) -> Image {
     let ch = image.kind.channels();
     for (px, dst) in image.data.chunks_exact(ch).zip(rgb.chunks_exact_mut(3)) {
         let g = px.get(ch / 2).copied().unwrap_or(0);
-        let c = if ch == 3 { [px[0], px[1], px[2]] } else { [g; 3] };
+        let c = if ch == 3 {
+            [px[0], px[1], px[2]]
+        } else {
+            [g; 3]
+        };
         dst.copy_from_slice(&c);
     }
     let mut put = |x: i64, y: i64, c: [u8; 3]| {
@@ -268,12 +272,7 @@ impl Sink for PngSink {
         if view.sequence % self.every != 0 {
             return Ok(());
         }
-        if self
-            .attention_view
-            .as_ref()
-            .is_none_or(|a| *a == view.view)
-            && self.attention
-        {
+        if self.attention_view.as_ref().is_none_or(|a| *a == view.view) && self.attention {
             if self.pending.len() >= PENDING {
                 self.pending.remove(0);
             }
@@ -292,7 +291,10 @@ impl Sink for PngSink {
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
         self.pending.clear();
         let drawn = if self.drawn > 0 {
-            format!(" and {} with the attention stage's output drawn", self.drawn)
+            format!(
+                " and {} with the attention stage's output drawn",
+                self.drawn
+            )
         } else {
             String::new()
         };

@@ -11,11 +11,11 @@
 //! Between two frames the thread takes a reconfiguration ([`Reload`]) if one is waiting:
 //! the new view set was built by the caller, so the swap costs no frame.
 
+use super::attention::AttentionOutput;
 use super::publisher::{lock, Publisher};
 use super::ring::ArcRing;
 use super::sink::chain;
 use super::stats::{Counters, LatencyParts};
-use super::attention::AttentionOutput;
 use super::viewset::{ViewSet, ViewsChange};
 use super::{Captured, Status, ViewFrame};
 use crate::attention::Attention;

@@ -10,8 +10,8 @@
 //! publisher that skipped its work after a panic elsewhere would leave subscriptions that
 //! never receive anything.
 
-use super::sink::{SinkItem, ViewFilter};
 use super::attention::{AttentionOutput, ATTENTION_STREAM};
+use super::sink::{SinkItem, ViewFilter};
 use super::{Event, Status, ViewFrame};
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicU64, Ordering};

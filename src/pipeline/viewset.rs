@@ -196,13 +196,12 @@ impl ViewSet {
             });
         };
         let (w, h) = self.input;
-        let fitted = for_frame(&self.calibration, w, h).map_err(|source| {
-            ViewSetError::Calibration {
+        let fitted =
+            for_frame(&self.calibration, w, h).map_err(|source| ViewSetError::Calibration {
                 width: w,
                 height: h,
                 source,
-            }
-        })?;
+            })?;
         let camera = fitted.camera();
         let built = &self.views[index];
         let view = View::new(built.spec(), &camera)?;
