@@ -32,6 +32,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ),
             Event::Status(Status::Stopped) => break,
             Event::Status(status) => println!("status: {status:?}"),
+            // Only with `.attention(…)` on the builder, to subscribers of "attention".
+            Event::Attention(_) => {}
         }
     }
     let stats = pipeline.stop();

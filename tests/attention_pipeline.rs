@@ -210,7 +210,6 @@ fn a_view_set_without_the_stages_view_is_refused_at_start_and_on_reconfigure() {
     let sub = pipeline.subscribe(Some(&[ATTENTION_STREAM]), 64);
     let fovea_only = ViewConfig {
         views: vec![ViewSpec::new(ViewKind::Fovea { size: Some(48) })],
-        ..ViewConfig::default()
     };
     let e = pipeline
         .reconfigure(&calibration(), &fovea_only)
@@ -500,4 +499,46 @@ fn the_daemon_checks_its_attention_option_like_snapshots() {
         .arg(&cfg)
         .failed_stderr();
     assert!(e.contains("attention.view"), "{e}");
+}
+
+#[test]
+fn the_daemon_publishes_the_attention_stream_of_a_camera_that_asks() {
+    use fovea::daemon::{Daemon, Signals};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = small_scene(dir.path(), true);
+    let cfg = dir.path().join("fovea.ron");
+    std::fs::write(
+        &cfg,
+        format!(
+            "DaemonConfig(cameras: [(name: \"cam\", source: \"sim:{}\", calibration: \"{}\", \
+             realtime: false, attention: Some((view: \"polar\")))])",
+            scene.display(),
+            repo("calib/example-waf.ron").display()
+        ),
+    )
+    .unwrap();
+    let checked = fovea::daemon::check(&cfg, &[]).unwrap();
+    let mut daemon = Daemon::new(checked, Vec::new());
+    let (tx, rx) = crossbeam_channel::bounded(1);
+    daemon.on_camera_start(move |_, handle| {
+        let _ = tx.send(handle.subscribe(Some(&[ATTENTION_STREAM]), 64));
+    });
+    let signals = Signals::default();
+    let flags = signals.clone();
+    let running = std::thread::spawn(move || daemon.run(&flags));
+    let sub = rx.recv_timeout(Duration::from_secs(60)).unwrap();
+    let deadline = std::time::Instant::now() + Duration::from_secs(60);
+    let mut pointed = 0;
+    while pointed < 3 {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no attention from the daemon"
+        );
+        if let Some(Event::Attention(out)) = sub.recv_timeout(Duration::from_millis(200)) {
+            assert_eq!(&*out.view, "polar");
+            pointed += usize::from(out.attention.is_some());
+        }
+    }
+    signals.terminate.store(true, Ordering::SeqCst);
+    running.join().unwrap().unwrap();
 }

@@ -23,7 +23,12 @@
 //! everything when it is built: per frame it writes into its own buffers and returns a
 //! borrow of them ([`AttentionFrame`]).
 //!
-//! A robot's controller, on the polar view of each frame:
+//! In a live pipeline, let the pipeline run it: [`PipelineBuilder::attention`] publishes
+//! its output per frame as [`Event::Attention`] (and records it, and draws it on
+//! snapshots). By hand, a robot's controller, on the polar view of each frame:
+//!
+//! [`PipelineBuilder::attention`]: crate::pipeline::PipelineBuilder::attention
+//! [`Event::Attention`]: crate::pipeline::Event::Attention
 //!
 //! ```
 //! use fovea::attention::{Attention, AttentionConfig, PolarGrid};

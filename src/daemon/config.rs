@@ -94,8 +94,8 @@ pub struct CameraConfig {
     #[serde(default)]
     pub snapshots: Option<SnapshotConfig>,
     /// The attention stage on one Polar or Rf view (`attention: Some((view: "polar"))`,
-    /// settings in `config: (…)`): published with the views, recorded with `record`,
-    /// drawn on `snapshots`. A change restarts the camera.
+    /// settings in `config: (…)`): published with the views and drawn on `snapshots`
+    /// (the rolling `record` does not carry it yet). A change restarts the camera.
     #[serde(default)]
     pub attention: Option<crate::pipeline::AttentionSpec>,
 }
