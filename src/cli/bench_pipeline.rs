@@ -53,6 +53,10 @@ pub struct PipelineArgs {
     /// Only the attention cost.
     #[arg(long)]
     attention_only: bool,
+    /// The attention stage's settings for the cost (RON `AttentionConfig`, e.g.
+    /// `(reduce: 2)`); default the stage's defaults.
+    #[arg(long, value_name = "FILE.ron")]
+    attention_config: Option<std::path::PathBuf>,
     /// Print JSON instead of tables.
     #[arg(long)]
     json: bool,
@@ -128,9 +132,21 @@ fn attention_run(
     ))
 }
 
-fn attention_cost(calib: &Calibration, frames: u64) -> Result<AttentionCost> {
+fn attention_cost(
+    calib: &Calibration,
+    frames: u64,
+    config_file: Option<&Path>,
+) -> Result<AttentionCost> {
     let input = data_file(INPUTS[1])?;
-    let config = fovea::attention::AttentionConfig::default();
+    let config = match config_file {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            ron::from_str::<fovea::attention::AttentionConfig>(&text)
+                .with_context(|| format!("{}: not an attention configuration", path.display()))?
+        }
+        None => fovea::attention::AttentionConfig::default(),
+    };
     let load0 = loadavg();
     let runs = 3;
     let (mut without, mut with, mut stage) = (Vec::new(), Vec::new(), Vec::new());
@@ -161,8 +177,9 @@ fn attention_cost(calib: &Calibration, frames: u64) -> Result<AttentionCost> {
 
 fn print_attention(c: &AttentionCost) -> Result<()> {
     print_out(&format!(
-        "attention stage cost ({}, default views, stage on polar, {} runs of {} frames each          way, alternated, as fast as possible): frame time {:.2} ms without, {:.2} ms with:          +{:.1} % (target ≤ 15 %); the stage itself {:.2} ms a frame = {:.1} % of the frame          time without it; load {:.1} → {:.1}\n",
+        "attention stage cost ({}, default views, stage on polar (reduce {}), {} runs of {} frames each way, alternated, as fast as possible): frame time {:.2} ms without, {:.2} ms with: +{:.1} % (target ≤ 15 %); the stage itself {:.2} ms a frame = {:.1} % of the frame time without it; load {:.1} → {:.1}\n",
         c.input,
+        c.config.reduce,
         c.runs,
         c.frames,
         c.frame_ms_without,
@@ -542,7 +559,11 @@ pub fn run(args: PipelineArgs) -> Result<()> {
             args.attention_frames > 0,
             "--attention-only needs --attention-frames ≥ 1"
         );
-        let c = attention_cost(&calib, args.attention_frames)?;
+        let c = attention_cost(
+            &calib,
+            args.attention_frames,
+            args.attention_config.as_deref(),
+        )?;
         return if args.json {
             print_json(&c)
         } else {
@@ -613,7 +634,7 @@ pub fn run(args: PipelineArgs) -> Result<()> {
     )?;
     let attention = match args.attention_frames {
         0 => None,
-        n => Some(attention_cost(&calib, n)?),
+        n => Some(attention_cost(&calib, n, args.attention_config.as_deref())?),
     };
     let report = Report {
         runs,
