@@ -761,6 +761,7 @@ fn snapshots_write_whole_pngs_of_the_views_asked_for() {
     assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
     let done: Vec<&String> = pngs.iter().filter(|n| n.ends_with(".png")).collect();
     assert!(done.len() >= 3, "{pngs:?}\n{}", d.log());
+    let mut seqs = Vec::new();
     for name in done {
         assert!(
             name.starts_with("small-"),
@@ -771,8 +772,13 @@ fn snapshots_write_whole_pngs_of_the_views_asked_for() {
             .trim_end_matches(".png")
             .parse()
             .unwrap();
-        assert_eq!(seq % 2, 0, "{name}: every second frame");
+        seqs.push(seq);
         let bytes = std::fs::read(snap.join(name)).unwrap();
         assert!(bytes.starts_with(b"\x89PNG"), "{name}");
+    }
+    // Every second frame: each snapshot at or past the next multiple of 2.
+    seqs.sort_unstable();
+    for w in seqs.windows(2) {
+        assert!(w[1] >= w[0] - w[0] % 2 + 2, "{seqs:?}");
     }
 }

@@ -456,3 +456,45 @@ fn mutated_ron_files_never_panic_or_allocate_wildly() {
         }
     });
 }
+
+/// The daemon's config (`fovea::daemon::config::check`, what `fovea daemon --check` and a
+/// SIGHUP reload run): the commented example of `systemd/`, pointed at the bundled
+/// recording, a small view set and the bundled calibration, mutated.
+#[cfg(feature = "daemon")]
+#[test]
+fn mutated_daemon_configs_never_panic_or_allocate_wildly() {
+    let dir = scratch("daemon");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("views.ron"),
+        "ViewConfig(views: [(kind: Fovea(size: Some(32))), (name: Some(\"small\"), kind: Fovea(size: Some(16)))])",
+    )
+    .unwrap();
+    let example = std::fs::read_to_string(repo("systemd/fovea.ron")).unwrap();
+    let base = example
+        .replace(
+            "source: \"v4l2:/dev/fovea-head\"",
+            &format!(
+                "source: \"replay:{}\"",
+                repo("recordings/sim-waf-checkerboard-1280x960.mcap").display()
+            ),
+        )
+        .replace(
+            "calibration: \"example-waf.ron\"",
+            &format!(
+                "calibration: \"{}\"",
+                repo("calib/example-waf.ron").display()
+            ),
+        )
+        .replace("views: None", "views: Some(\"views.ron\")")
+        .replace("\"/var/lib/fovea/recordings\"", "\"rec\"");
+    let path = dir.join("fovea.ron");
+    std::fs::write(&path, &base).unwrap();
+    fovea::daemon::config::check(&path, &[]).expect("the example, pointed here, is valid");
+    run_cases("daemon config", cases(600), |rng| {
+        let t = mutate_text(rng, &base);
+        std::fs::write(&path, &t).unwrap();
+        let _ = fovea::daemon::config::check(&path, &[]);
+        format!("daemon config {t:?}")
+    });
+}

@@ -97,6 +97,7 @@ const GUEST_CHECKS: &[&str] = &[
     "guest_stop_start_cycles",
     "guest_negotiation_reports_what_the_driver_chose",
     "guest_default_capture_streams_at_25_fps",
+    "guest_daemon_survives_disconnect",
 ];
 
 #[test]
@@ -721,13 +722,18 @@ impl RunChild {
             "--json",
         ];
         args.extend_from_slice(extra);
+        RunChild::spawn_args(&args)
+    }
+
+    /// `fovea ARGS` with its stderr lines on a channel.
+    fn spawn_args(args: &[&str]) -> RunChild {
         let mut child = Command::new(fovea_bin())
-            .args(&args)
+            .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("spawning fovea run");
+            .expect("spawning fovea");
         let stderr = child.stderr.take().unwrap();
         // Bounded; the reader never blocks fovea's stderr (lines past the bound are only
         // echoed, not kept).
@@ -1103,4 +1109,146 @@ fn guest_default_capture_streams_at_25_fps() {
     assert_ne!((info.format.width, info.format.height), (3840, 2160));
     let (frames, _, _) = capture(&mut src, 3);
     assert_eq!(frames[2].bytes().len(), info.format.frame_len().unwrap());
+}
+
+/// The frame count of a daemon status line (`head: … fps, …, N frames; recording M
+/// frames, …`): the first count.
+fn daemon_frames(line: &str) -> Option<u64> {
+    let (before, _) = line.split_once(" frames")?;
+    before.rsplit(", ").next()?.trim().parse().ok()
+}
+
+/// `fovea daemon` on a real driver, as it runs on a robot: a vivid camera with a rolling
+/// recording and PNG snapshots. vivid's `disconnect` unregisters the node; the daemon logs
+/// the loss, keeps the service up, reconnects and goes on publishing and recording; SIGTERM
+/// then leaves complete recordings that hold frames from both sides of the disconnect, and
+/// the daemon exits 0. (10 fps: the guest's /tmp is a tmpfs in its 512 MB; the test
+/// records ~15 s of 600 KB frames, under the budget, so no segment is deleted.)
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_daemon_survives_disconnect() {
+    let dir = Path::new("/tmp/daemon");
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let config = dir.join("fovea.ron");
+    std::fs::write(
+        &config,
+        r#"DaemonConfig(
+    stats_interval_s: 1.0,
+    stall_timeout_s: 20.0,
+    cameras: [(
+        name: "head",
+        source: "v4l2:/dev/video0",
+        capture: (name: "head", format: Some("YUYV"), width: Some(640), height: Some(480), fps: Some(10)),
+        calibration: "/work/calib/example-waf.ron",
+        record: Some((dir: "rec", segment_mb: 16, budget_mb: 160)),
+        snapshots: Some((dir: "snap", every: 10, views: Some(["fovea"]))),
+    )],
+)
+"#,
+    )
+    .unwrap();
+    let cfg = config.to_str().unwrap();
+    let (out, err) = run_fovea(&["daemon", "--check", "--config", cfg]);
+    eprintln!("{out}{err}");
+    let mut d = RunChild::spawn_args(&["daemon", "--config", cfg]);
+    // Frames flowing: a status line with a frame count.
+    let mut before = 0;
+    let deadline = Instant::now() + Duration::from_secs(40);
+    while before < 10 {
+        assert!(Instant::now() < deadline, "no frames: {:#?}", d.seen);
+        let line = d.wait_for(" frames", Duration::from_secs(20));
+        before = daemon_frames(&line).unwrap_or(before);
+    }
+    let _ = Command::new("v4l2-ctl")
+        .args(["-d", DEV, "--set-ctrl=disconnect=1"])
+        .status();
+    d.wait_for("source lost", Duration::from_secs(15));
+    if d.try_wait_for("reconnected", Duration::from_secs(15))
+        .is_none()
+    {
+        eprintln!("vivid did not come back by itself after `disconnect`: reloading the module");
+        let reload = std::env::var("FOVEA_VIVID_RELOAD").unwrap_or("/bin/vivid-reload".into());
+        let ok = Command::new(&reload)
+            .arg("20")
+            .status()
+            .expect("vivid-reload");
+        assert!(ok.success(), "reloading vivid failed");
+        d.wait_for("reconnected", Duration::from_secs(30));
+    }
+    // Publishing again: a status line whose count is past the one before the loss.
+    let deadline = Instant::now() + Duration::from_secs(40);
+    let mut after = 0;
+    while after <= before + 10 {
+        assert!(
+            Instant::now() < deadline,
+            "frames did not flow again ({after} ≤ {before} + 10): {:#?}",
+            d.seen
+        );
+        let line = d.wait_for(" frames", Duration::from_secs(20));
+        after = daemon_frames(&line).unwrap_or(after);
+    }
+    let pid = d.child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = d.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the daemon did not stop on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    // Let the reader thread drain the last lines.
+    while let Ok(l) = d.lines.recv_timeout(Duration::from_millis(500)) {
+        d.seen.push(l);
+    }
+    assert!(
+        status.success(),
+        "daemon exited with {status}: {:#?}",
+        d.seen
+    );
+    // The recording: complete segments (no .part left), every frame readable, more frames
+    // than were published before the loss.
+    let mut segments: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    segments.sort();
+    assert!(
+        segments
+            .iter()
+            .all(|p| p.extension().is_some_and(|e| e == "mcap")),
+        "{segments:?}"
+    );
+    let pool = FramePool::new(2);
+    let mut recorded = 0u64;
+    for seg in &segments {
+        let mut replay = ReplaySource::open(seg, ReplayOptions::default()).unwrap();
+        assert_eq!(replay.stream().driver, "vivid", "{}", seg.display());
+        while replay.next_frame(&pool, Duration::from_secs(5)).is_ok() {
+            recorded += 1;
+        }
+    }
+    eprintln!(
+        "daemon: {before} frames before the disconnect, {after} after; {recorded} recorded in \
+         {} segment(s)",
+        segments.len()
+    );
+    assert!(
+        recorded > before,
+        "{recorded} recorded, {before} before the loss"
+    );
+    let snaps = std::fs::read_dir(dir.join("snap"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with("fovea-"))
+        .count();
+    assert!(snaps >= 2, "{snaps} snapshots");
 }

@@ -32,7 +32,7 @@
 //! result becomes a calibration (validated as a file is).
 //!
 //! A recording may name its calibration by a reference string; [`resolve_reference`]
-//! (module [`reference`]) turns that into a file: beside the recording, as given, or a
+//! (module [`mod@reference`]) turns that into a file: beside the recording, as given, or a
 //! bundled data file.
 
 #[cfg(feature = "detect")]

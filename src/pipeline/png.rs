@@ -89,13 +89,17 @@ pub fn save_png(img: &Image, path: &Path) -> Result<(), PngError> {
     })
 }
 
-/// Writes the views of every `every`-th frame (by sequence number) as
-/// `DIR/VIEW-SEQUENCE.png` (sequence zero-padded to six digits).
+/// Writes views as `DIR/VIEW-SEQUENCE.png` (sequence zero-padded to six digits): each
+/// view's first frame, then its first frame at or past each multiple of `every` (by
+/// sequence number), so a frame dropped under load delays a snapshot instead of skipping
+/// it. In a lossless stream from sequence 0 that is every `every`-th frame.
 pub struct PngSink {
     dir: PathBuf,
     every: u64,
     views: ViewFilter,
     written: u64,
+    /// Per view: the sequence from which its next snapshot is due.
+    due: Vec<(String, u64)>,
 }
 
 impl PngSink {
@@ -107,6 +111,7 @@ impl PngSink {
             every: every.max(1),
             views: ViewFilter::All,
             written: 0,
+            due: Vec::new(),
         }
     }
 
@@ -138,9 +143,21 @@ impl Sink for PngSink {
         let SinkItem::View(view) = item else {
             return Ok(());
         };
-        if view.sequence % self.every != 0 {
+        let seq = view.sequence;
+        let i = match self.due.iter().position(|(name, _)| **name == *view.view) {
+            Some(i) => i,
+            None => {
+                self.due.push((view.view.to_string(), 0));
+                self.due.len() - 1
+            }
+        };
+        let Some((_, due)) = self.due.get_mut(i) else {
+            return Ok(());
+        };
+        if seq < *due {
             return Ok(());
         }
+        *due = (seq - seq % self.every).saturating_add(self.every);
         // View names are checked to be plain file names when the view set is built.
         let path = self
             .dir
@@ -162,6 +179,45 @@ impl Sink for PngSink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pipeline::ViewFrame;
+    use std::sync::Arc;
+
+    /// Each view's first frame, then the first at or past each multiple of `every`: a
+    /// dropped frame 20 moves that snapshot to 21, not to 30.
+    #[test]
+    fn a_dropped_frame_delays_a_snapshot_instead_of_skipping_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut sink = PngSink::new(dir.path(), 10);
+        let img = Image::from_vec(vec![7u8; 4], 2, 2, PixelKind::Gray8).unwrap();
+        for seq in [3u64, 4, 9, 12, 19, 21, 22, 30, 31, 45] {
+            for view in ["a", "b"] {
+                let frame = ViewFrame {
+                    sequence: seq,
+                    timestamp_ns: 0,
+                    arrival_unix_ns: 0,
+                    latency_ns: 0,
+                    published_unix_ns: 0,
+                    view: Arc::from(view),
+                    spec: Arc::new(crate::view::ViewSpec::new(crate::view::ViewKind::Fovea {
+                        size: None,
+                    })),
+                    image: img.clone(),
+                };
+                sink.consume(SinkItem::View(Arc::new(frame))).unwrap();
+            }
+        }
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        let want: Vec<String> = ["a", "b"]
+            .iter()
+            .flat_map(|v| [3, 12, 21, 30, 45].map(|s| format!("{v}-{s:06}.png")))
+            .collect();
+        assert_eq!(names, want);
+        assert_eq!(sink.finish().unwrap().kept, 10);
+    }
 
     #[test]
     fn a_png_is_written_whole_or_not_at_all() {

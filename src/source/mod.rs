@@ -49,7 +49,7 @@ pub mod replay;
 pub mod sim;
 pub mod v4l2;
 
-pub use capture::{CaptureConfig, MAX_BUFFERS, MIN_BUFFERS};
+pub use capture::{CaptureConfig, MAX_BUFFERS, MAX_SIDE, MIN_BUFFERS};
 
 use crate::frame::{Frame, FramePool};
 /// Moved to [`crate::frame`] (the layer `source` and `record` share); re-exported so
