@@ -783,6 +783,30 @@ impl RunChild {
         }
     }
 
+    /// Set vivid's `disconnect` control and wait (bounded by `within` per step) for fovea
+    /// to report the loss and then the reconnection; should vivid not register the node
+    /// again by itself once fovea has closed it, the module is reloaded (and the log says
+    /// so).
+    fn disconnect_and_reconnect(&mut self, within: Duration) {
+        // v4l2-ctl itself may then fail reading back from the vanished node: no check.
+        let _ = Command::new("v4l2-ctl")
+            .args(["-d", DEV, "--set-ctrl=disconnect=1"])
+            .status();
+        self.wait_for("source lost", within);
+        if self.try_wait_for("reconnected", within).is_none() {
+            eprintln!("vivid did not come back by itself after `disconnect`: reloading the module");
+            let reload = std::env::var("FOVEA_VIVID_RELOAD").unwrap_or("/bin/vivid-reload".into());
+            let ok = Command::new(&reload)
+                .arg("20")
+                .status()
+                .expect("vivid-reload");
+            assert!(ok.success(), "reloading vivid failed");
+            self.wait_for("reconnected", 2 * within);
+        } else {
+            eprintln!("vivid re-registered the node by itself once fovea had closed it");
+        }
+    }
+
     /// Frames out so far, from the latest periodic stats line.
     fn frames_out_now(&mut self) -> u64 {
         let line = self.wait_for(" out ", Duration::from_secs(15));
@@ -833,26 +857,7 @@ fn guest_run_survives_disconnect() {
     let mut run = RunChild::spawn(60, &[]);
     let before = run.frames_out_now();
     assert!(before < 60);
-    // v4l2-ctl itself may then fail reading back from the vanished node: no check.
-    let _ = Command::new("v4l2-ctl")
-        .args(["-d", DEV, "--set-ctrl=disconnect=1"])
-        .status();
-    run.wait_for("source lost", Duration::from_secs(10));
-    if run
-        .try_wait_for("reconnected", Duration::from_secs(10))
-        .is_none()
-    {
-        eprintln!("vivid did not come back by itself after `disconnect`: reloading the module");
-        let reload = std::env::var("FOVEA_VIVID_RELOAD").unwrap_or("/bin/vivid-reload".into());
-        let ok = Command::new(&reload)
-            .arg("20")
-            .status()
-            .expect("vivid-reload");
-        assert!(ok.success(), "reloading vivid failed");
-        run.wait_for("reconnected", Duration::from_secs(20));
-    } else {
-        eprintln!("vivid re-registered the node by itself once fovea had closed it");
-    }
+    run.disconnect_and_reconnect(Duration::from_secs(10));
     let stats = run.finish(Duration::from_secs(60));
     eprintln!("stats: {stats}");
     assert!(u(&stats, "disconnects") >= 1, "{stats}");
@@ -1160,22 +1165,7 @@ fn guest_daemon_survives_disconnect() {
         let line = d.wait_for(" frames", Duration::from_secs(20));
         before = daemon_frames(&line).unwrap_or(before);
     }
-    let _ = Command::new("v4l2-ctl")
-        .args(["-d", DEV, "--set-ctrl=disconnect=1"])
-        .status();
-    d.wait_for("source lost", Duration::from_secs(15));
-    if d.try_wait_for("reconnected", Duration::from_secs(15))
-        .is_none()
-    {
-        eprintln!("vivid did not come back by itself after `disconnect`: reloading the module");
-        let reload = std::env::var("FOVEA_VIVID_RELOAD").unwrap_or("/bin/vivid-reload".into());
-        let ok = Command::new(&reload)
-            .arg("20")
-            .status()
-            .expect("vivid-reload");
-        assert!(ok.success(), "reloading vivid failed");
-        d.wait_for("reconnected", Duration::from_secs(30));
-    }
+    d.disconnect_and_reconnect(Duration::from_secs(15));
     // Publishing again: a status line whose count is past the one before the loss.
     let deadline = Instant::now() + Duration::from_secs(40);
     let mut after = 0;

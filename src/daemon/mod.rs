@@ -147,6 +147,27 @@ struct Camera {
 }
 
 impl Camera {
+    /// A camera not started yet: its first start is due now. `settled`: READY need not
+    /// wait for it (a camera added by a reload).
+    fn new(checked: CheckedCamera, settled: bool) -> Camera {
+        Camera {
+            checked,
+            state: CamState::Waiting {
+                until: Instant::now(),
+                backoff: START_BACKOFF.0,
+            },
+            recording: None,
+            frames_out: 0,
+            progress_at: Instant::now(),
+            reconnecting: None,
+            settled,
+            start_error: None,
+            stalled: false,
+            last_stats: None,
+            stats_at: None,
+        }
+    }
+
     fn name(&self) -> &str {
         &self.checked.config.name
     }
@@ -236,22 +257,7 @@ impl Daemon {
         let cameras = config
             .cameras
             .iter()
-            .map(|c| Camera {
-                checked: c.clone(),
-                state: CamState::Waiting {
-                    until: Instant::now(),
-                    backoff: START_BACKOFF.0,
-                },
-                recording: None,
-                frames_out: 0,
-                progress_at: Instant::now(),
-                reconnecting: None,
-                settled: false,
-                start_error: None,
-                stalled: false,
-                last_stats: None,
-                stats_at: None,
-            })
+            .map(|c| Camera::new(c.clone(), false))
             .collect();
         Daemon {
             config,
@@ -450,22 +456,7 @@ impl Daemon {
         for next in &new.cameras {
             if !kept.iter().any(|c| c.name() == next.config.name) {
                 done.push(format!("{}: added", next.config.name));
-                kept.push(Camera {
-                    checked: next.clone(),
-                    state: CamState::Waiting {
-                        until: Instant::now(),
-                        backoff: START_BACKOFF.0,
-                    },
-                    recording: None,
-                    frames_out: 0,
-                    progress_at: Instant::now(),
-                    reconnecting: None,
-                    settled: true,
-                    start_error: None,
-                    stalled: false,
-                    last_stats: None,
-                    stats_at: None,
-                });
+                kept.push(Camera::new(next.clone(), true));
             }
         }
         // In the new config's order.
