@@ -1,7 +1,8 @@
 //! Benchmark harnesses that other programs (the `fovea bench` command, CI scripts, a user's
 //! own comparison) can run: [`accuracy`] measures every remap kernel × view against the
 //! `f64` reference and against OpenCV on the same maps; [`detect`] scores the chessboard
-//! detectors on simulated WAF views and OpenCV's sample photographs.
+//! detectors on simulated WAF views and OpenCV's sample photographs; [`calibrate`] the
+//! calibration fit against issue 11's targets.
 //!
 //! What this module may touch: it times code on the caller's thread, writes scratch files
 //! under the system temporary directory and runs a Python interpreter for the current-OpenCV
@@ -12,6 +13,8 @@
 //! depends on it.
 
 pub mod accuracy;
+#[cfg(feature = "detect")]
+pub mod calibrate;
 #[cfg(feature = "detect")]
 pub mod detect;
 #[cfg(feature = "opencv")]

@@ -23,6 +23,9 @@ pub enum BenchCommand {
     /// The chessboard detectors on simulated WAF views (detection rate by field angle,
     /// corner error against the truth) and on OpenCV's sample photographs.
     Detect(super::bench_detect::DetectArgs),
+    /// The calibration fit against its targets: a simulated 120° set (detected, exact and
+    /// noisy corners), OpenCV's photographs beside OpenCV's fisheye calibration, and time.
+    Calibrate(super::bench_calibrate::CalibrateBenchArgs),
 }
 
 /// `fovea bench accuracy` options.
@@ -81,6 +84,7 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Accuracy(args) => run_accuracy(args),
         BenchCommand::Pipeline(args) => super::bench_pipeline::run(args),
         BenchCommand::Detect(args) => super::bench_detect::run(args),
+        BenchCommand::Calibrate(args) => super::bench_calibrate::run(args),
     }
 }
 

@@ -7,6 +7,7 @@ use std::io::Write;
 use std::process::ExitCode;
 
 mod attention_cmd;
+mod bench_calibrate;
 mod bench_cmd;
 mod bench_detect;
 mod bench_pipeline;
