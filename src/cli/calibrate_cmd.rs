@@ -25,14 +25,17 @@ use std::time::Duration;
 /// Arguments of `fovea calibrate`.
 #[derive(Debug, Args)]
 #[command(group(
-    clap::ArgGroup::new("input").args(["images", "recording", "source", "check"]).required(true)
+    clap::ArgGroup::new("input")
+        .args(["images", "recording", "source", "check"])
+        .required(true)
+        .multiple(true)
 ))]
 pub struct CalibrateArgs {
     /// Every .png/.jpg/.jpeg in this folder is a view.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["recording", "source"])]
     images: Option<PathBuf>,
     /// The frames of this recording (its first stream) are the views.
-    #[arg(long, value_name = "FILE.mcap")]
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "source")]
     recording: Option<PathBuf>,
     /// Use every N-th frame of the recording or source.
     #[arg(long, value_name = "N", default_value_t = 1)]
@@ -63,8 +66,10 @@ pub struct CalibrateArgs {
     /// Print the result as JSON.
     #[arg(long)]
     json: bool,
-    /// Validate a calibration file and print its key figures.
-    #[arg(long, value_name = "FILE.ron", conflicts_with_all = ["images", "recording", "source", "target", "output", "report", "fix_aspect"])]
+    /// Validate a calibration file and print its key figures. With views (`--images`,
+    /// `--recording` or `--source`) and `--target`, also reproject them through the file
+    /// (every view's pose refitted, the camera held) and print their RMS.
+    #[arg(long, value_name = "FILE.ron", conflicts_with_all = ["output", "report", "fix_aspect"])]
     check: Option<PathBuf>,
 }
 
@@ -270,6 +275,9 @@ struct JsonResult<'a> {
 /// Run `fovea calibrate`.
 pub fn run(args: CalibrateArgs) -> Result<()> {
     if let Some(path) = &args.check {
+        if args.images.is_some() || args.recording.is_some() || args.source.is_some() {
+            return reproject(&args, path);
+        }
         return check(path, args.json);
     }
     let (Some(board), Some(output)) = (args.target, args.output.clone()) else {
@@ -500,5 +508,75 @@ fn check(path: &Path, json: bool) -> Result<()> {
         )),
         None => out.push_str("  no fit figures (not written by fovea calibrate)\n"),
     }
+    print_out(&out)
+}
+
+#[derive(Serialize)]
+struct JsonReprojected {
+    path: String,
+    rms_px: f64,
+    file_rms_px: Option<f64>,
+    views: Vec<JsonReprojectedView>,
+}
+
+#[derive(Serialize)]
+struct JsonReprojectedView {
+    name: String,
+    corners: usize,
+    rms_px: Option<f64>,
+}
+
+/// `fovea calibrate --check FILE.ron --images DIR --target ...`: the views through the
+/// file, each view's pose refitted with the camera held ([`fit::evaluate`]).
+fn reproject(args: &CalibrateArgs, path: &Path) -> Result<()> {
+    let cal = Calibration::load(path)?;
+    let Some(board) = args.target else {
+        bail!("reprojecting views through {} needs --target chessboard:COLSxROWS:SQUARE_MM", path.display());
+    };
+    let Gathered { views, size, .. } = gather(args, &board)?;
+    let (w, h) = cal.size();
+    if size != (w, h) {
+        bail!(
+            "the views are {}×{} but {} is for {w}×{h}",
+            size.0,
+            size.1,
+            path.display()
+        );
+    }
+    let (rms, per_view) = fit::evaluate(&cal, &board, &views, &FitOptions::default())
+        .with_context(|| format!("reprojecting the views through {}", path.display()))?;
+    let file_rms = cal.file().fit.as_ref().map(|q| q.rms_px);
+    if args.json {
+        return print_json(&JsonReprojected {
+            path: path.display().to_string(),
+            rms_px: rms,
+            file_rms_px: file_rms,
+            views: views
+                .iter()
+                .zip(&per_view)
+                .map(|(v, r)| JsonReprojectedView {
+                    name: v.name.clone(),
+                    corners: v.detection.corners.len(),
+                    rms_px: *r,
+                })
+                .collect(),
+        });
+    }
+    let mut rows = vec![header(&["view", "corners", "rms_px"])];
+    for (v, r) in views.iter().zip(&per_view) {
+        rows.push(vec![
+            v.name.clone(),
+            v.detection.corners.len().to_string(),
+            r.map_or_else(|| "-".into(), f3),
+        ]);
+    }
+    let mut out = table(&rows);
+    out.push_str(&format!(
+        "\n{} views reprojected through {}: RMS {} px{}\n",
+        per_view.iter().flatten().count(),
+        path.display(),
+        f3(rms),
+        file_rms.map_or_else(String::new, |r| format!(" (the file's fit: {} px)", f3(r)))
+    ));
     print_out(&out)
 }
