@@ -135,9 +135,17 @@ fn target(name: &str, measured: f64, limit: f64, unit: &str, strict: bool) -> Ta
     Target {
         name: name.into(),
         measured,
-        target: format!("{} {limit} {unit}", if strict { "<" } else { "≤" })
-            .trim_end()
-            .into(),
+        target: format!(
+            "{} {} {unit}",
+            if strict { "<" } else { "≤" },
+            if limit < 1e-3 {
+                format!("{limit:e}")
+            } else {
+                limit.to_string()
+            }
+        )
+        .trim_end()
+        .into(),
         pass,
     }
 }
@@ -227,9 +235,7 @@ impl FitFigures {
             beyond += r
                 .residuals
                 .iter()
-                .filter(|(px, _)| {
-                    truth_angle(truth, *px).is_some_and(|t| t > 50f64.to_radians())
-                })
+                .filter(|(px, _)| truth_angle(truth, *px).is_some_and(|t| t > 50f64.to_radians()))
                 .count();
         }
         FitFigures {
@@ -564,14 +570,12 @@ pub fn photo_set(
         let found: Vec<&Vec<DVec2>> = theirs.iter().flatten().collect();
         out.opencv_found = Some(found.len());
         out.opencv_fisheye_rms_px =
-            Some(
-                opencv_fisheye_rms(&found, board, size).map_err(|reason| {
-                    CalibrateBenchError::OpenCv {
-                        set: name.into(),
-                        reason,
-                    }
-                })?,
-            );
+            Some(opencv_fisheye_rms(&found, board, size).map_err(|reason| {
+                CalibrateBenchError::OpenCv {
+                    set: name.into(),
+                    reason,
+                }
+            })?);
         // OpenCV's corners in OpenCV's order (row by row; a board seen turned by 180° is
         // the same board at another pose, so the order needs no fixing for the fit).
         let views: Vec<ViewCorners> = found

@@ -1,6 +1,8 @@
 //! `fovea calibrate`: frames (a folder of photos, a recording, a live source) → chessboard
 //! corners → the WAF camera fit → a calibration file, its figures, and optionally the
-//! report PNGs; `fovea calibrate --check FILE.ron` validates a file and prints its figures.
+//! report PNGs; `fovea calibrate --check FILE.ron` validates a file and prints its figures
+//! (given views and `--target` too, it reprojects them through the file: the written file
+//! reproduces the RMS it reports).
 //!
 //! The work is the library's ([`fovea::calib::fit`] for the fit, the chessboard detector
 //! for the corners); this module reads frames, shows progress, prints and writes.
@@ -531,7 +533,10 @@ struct JsonReprojectedView {
 fn reproject(args: &CalibrateArgs, path: &Path) -> Result<()> {
     let cal = Calibration::load(path)?;
     let Some(board) = args.target else {
-        bail!("reprojecting views through {} needs --target chessboard:COLSxROWS:SQUARE_MM", path.display());
+        bail!(
+            "reprojecting views through {} needs --target chessboard:COLSxROWS:SQUARE_MM",
+            path.display()
+        );
     };
     let Gathered { views, size, .. } = gather(args, &board)?;
     let (w, h) = cal.size();
