@@ -5,7 +5,8 @@
 //! centre off the sensor's centre) at 20 poses over the whole 120° field, the outer ring
 //! partly outside the image circle. Three fits of the same poses:
 //! - *detected*: fovea's own detector on the rendered frames, then the fit (what a user
-//!   gets); its figures are measured against the truth, no target is set for them;
+//!   gets); its figures are measured against the truth, no target is set for them; and
+//!   the same without the partial boards (what those add at the field's edge);
 //! - *true corners, noise-free*: the simulator's exact corners; target every parameter to
 //!   1e-6 relative and RMS < 0.01 px;
 //! - *true corners, σ = 0.3 px*: Gaussian noise per axis; targets RMS within 10 % of
@@ -295,7 +296,8 @@ pub struct Simulated {
     pub views: usize,
     /// Noise of the noisy set, pixels per axis.
     pub noise_px: f64,
-    /// The fits: detected, noise-free truth, noisy truth.
+    /// The fits: detected, detected without the partial boards, noise-free truth, noisy
+    /// truth.
     pub fits: Vec<FitFigures>,
     /// Seconds spent detecting the board in all views.
     pub detect_s: f64,
@@ -450,6 +452,13 @@ pub fn simulated(options: &Options) -> Result<Simulated, CalibrateBenchError> {
         (figures, secs)
     };
     let (det, fit_s) = run("detected by fovea", &detected);
+    // What the partial boards at the field's edge add: the same detections without them.
+    let whole: Vec<ViewCorners> = detected
+        .iter()
+        .filter(|v| !v.detection.partial)
+        .cloned()
+        .collect();
+    let (det_whole, _) = run("detected, whole boards only", &whole);
     let (mut ex, _) = run("true corners, noise-free", &exact);
     ex.targets = vec![
         target(
@@ -490,7 +499,7 @@ pub fn simulated(options: &Options) -> Result<Simulated, CalibrateBenchError> {
         board: board.to_string(),
         views: options.poses.len(),
         noise_px: options.noise_px,
-        fits: vec![det, ex, no],
+        fits: vec![det, det_whole, ex, no],
         detect_s,
         fit_s,
     })
