@@ -754,15 +754,14 @@ mod cv {
         let mut d = Mat::default();
         let mut rvecs: Vector<Mat> = Vector::new();
         let mut tvecs: Vector<Mat> = Vector::new();
-        // cv::fisheye::CALIB_RECOMPUTE_EXTRINSIC (2) | CALIB_FIX_SKEW (8).
-        let flags = 2 | 8;
+        let flags = calib3d::Fisheye_CALIB_RECOMPUTE_EXTRINSIC | calib3d::Fisheye_CALIB_FIX_SKEW;
         let criteria = TermCriteria::new(
             core::TermCriteria_COUNT + core::TermCriteria_EPS,
             100,
             f64::EPSILON,
         )
         .map_err(err)?;
-        calib3d::fisheye_calibrate(
+        calib3d::calibrate(
             &object,
             &image,
             Size::new(int(w as usize)?, int(h as usize)?),
