@@ -5,8 +5,8 @@
 //! the RMS through the CLI, and `fovea views` works with it on one of the photos.
 //!
 //! Without `opencv-doc` these tests FAIL (not skip): `scripts/setup-system.sh` installs it.
-//! Suite time: one calibration of 13 photos (about 35 s in a debug build on this 2-core
-//! machine, most of it the detector; see the README).
+//! Suite time: one calibration of 13 photos, about 4 s in the test profile at load 3 on
+//! this 2-core machine (27 s under load 14), most of it the detector.
 
 // A test crate: helpers outside #[test] functions may unwrap too.
 #![allow(clippy::unwrap_used)]
