@@ -48,10 +48,11 @@ pub struct RunArgs {
     /// Stop after this many frames.
     #[arg(long)]
     frames: Option<u64>,
-    /// Write every view of every N-th frame here as PNG.
+    /// Write the views of every N-th frame here as PNG (`--every`).
     #[arg(long)]
     out_dir: Option<PathBuf>,
-    /// With --out-dir: which frames (sequence number multiple of N).
+    /// With --out-dir: each view's first frame, then its first at or past every multiple of N
+    /// (a frame dropped under load delays a snapshot, never skips it).
     #[arg(long, default_value_t = 1, requires = "out_dir")]
     every: u64,
     /// Also record the raw frames to this MCAP file.
