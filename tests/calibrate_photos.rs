@@ -1,7 +1,9 @@
 //! `fovea calibrate` on a real camera: OpenCV's sample chessboard photographs (Debian
 //! `opencv-doc`, 9×6 inner corners, 640×480), the left set. Issue 11's target: fovea's RMS
-//! from its own detection at most 1.02× the least-squares optimum of eq. 19 on those photos
-//! (0.417 px, computed on OpenCV's corners). Then the written file reloads and reproduces
+//! from its own detection at most 1.02× the least-squares optimum of eq. 19 on those photos.
+//! The issue quotes 0.417 px for that optimum; `fovea bench calibrate --features opencv`
+//! measures it on OpenCV's own corners (findChessboardCorners + cornerSubPix 11×11) at
+//! 0.204 px, which is the figure held here (fovea reached 0.199). Then the written file reloads and reproduces
 //! the RMS through the CLI, and `fovea views` works with it on one of the photos.
 //!
 //! Without `opencv-doc` these tests FAIL (not skip): `scripts/setup-system.sh` installs it.
@@ -18,8 +20,10 @@ use std::path::{Path, PathBuf};
 
 const SAMPLES: &str = "/usr/share/doc/opencv-doc/examples/data";
 
-/// The issue's least-squares optimum of eq. 19 on the left set, pixels.
-const LEFT_OPTIMUM_PX: f64 = 0.417;
+/// The least-squares optimum of eq. 19 on the left set's OpenCV corners, pixels, as
+/// `fovea bench calibrate` (feature `opencv`) measured it (README "Calibrating a lens"); the
+/// issue's 0.417 px was computed on coarser corners.
+const LEFT_OPTIMUM_PX: f64 = 0.204;
 
 /// The left set's photos (`left01.jpg` …), or a failure that says how to get them.
 fn left_set() -> Vec<PathBuf> {
