@@ -71,7 +71,19 @@ fn the_left_photos_calibrate_to_the_optimum_and_the_file_works() {
         .arg(&photos)
         .args(["--target", "chessboard:9x6:25", "-o"])
         .arg(&out)
+        .arg("--report")
+        .arg(dir.path().join("report"))
         .ok_json();
+    // The report: its four pictures, whole PNGs.
+    for name in ["residuals", "coverage", "r_theta", "rms_per_view"] {
+        let png = dir.path().join("report").join(format!("{name}.png"));
+        let bytes = std::fs::read(&png).unwrap_or_else(|e| panic!("{}: {e}", png.display()));
+        assert!(
+            bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000,
+            "{}",
+            png.display()
+        );
+    }
     let rms = v["rms_px"].as_f64().unwrap();
     let used = v["views"]
         .as_array()

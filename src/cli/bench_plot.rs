@@ -116,14 +116,7 @@ pub fn draw(records: &[KernelRecord], out: &Path) -> Result<()> {
                 }))
                 .map_err(|e| err(e.to_string()))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(|e| err(e.to_string()))?;
+        super::plot::draw_legend(&mut chart, SeriesLabelPosition::LowerRight).map_err(&err)?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())

@@ -9,7 +9,7 @@
 //!   same `rmax_px` and θmax, with its ±2σ band (left) and the band alone (right);
 //! - `rms_per_view.png`: RMS per view, dropped views in grey.
 
-use super::plot::{ensure_font, PALETTE};
+use super::plot::{draw_legend, ensure_font, PALETTE};
 use anyhow::{anyhow, Context, Result};
 use fovea::calib::fit::{Fitted, ViewStatus};
 use fovea::model::RadialLens;
@@ -154,14 +154,7 @@ fn coverage(fit: &Fitted, path: &Path) -> Result<()> {
                 PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
             });
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 12))
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|x| e(x.to_string()))?;
+    draw_legend(&mut chart, SeriesLabelPosition::UpperRight).map_err(&e)?;
     root.present().map_err(|x| e(x.to_string()))?;
     Ok(())
 }
@@ -230,14 +223,7 @@ fn r_theta(fit: &Fitted, path: &Path) -> Result<()> {
                     PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
                 });
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 12))
-            .position(SeriesLabelPosition::UpperLeft)
-            .draw()
-            .map_err(|x| e(x.to_string()))?;
+        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft).map_err(&e)?;
     }
     {
         let sig: Vec<(f64, f64)> = thetas
