@@ -254,6 +254,29 @@ pub fn fmt_number(v: f64) -> String {
     }
 }
 
+/// A derived number for a message, to `sig` significant digits (at least 1): `0.0001478`,
+/// `147.8`, `1.478e8`, not every digit of an `f64` that nobody typed.
+pub fn fmt_sig(v: f64, sig: usize) -> String {
+    let a = v.abs();
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let sig = sig.max(1);
+    if (1e-4..1e9).contains(&a) {
+        // Digits after the point for `sig` significant ones; trailing zeros dropped.
+        let exp = a.log10().floor() as i64;
+        let decimals = (sig as i64 - 1 - exp).max(0) as usize;
+        let text = format!("{v:.decimals$}");
+        if text.contains('.') {
+            text.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            text
+        }
+    } else {
+        format!("{v:.prec$e}", prec = sig - 1)
+    }
+}
+
 /// Check that `value` is finite.
 pub(crate) fn finite(param: &'static str, value: f64) -> Result<f64, ModelError> {
     if value.is_finite() {
@@ -318,6 +341,18 @@ pub(crate) fn check_between(
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn derived_numbers_are_printed_to_a_few_significant_digits() {
+        assert_eq!(super::fmt_sig(0.00014780166891254423, 4), "0.0001478");
+        assert_eq!(super::fmt_sig(147.80166891254424, 4), "147.8");
+        assert_eq!(super::fmt_sig(147801668.91254425, 4), "147801669");
+        assert_eq!(super::fmt_sig(1.5e12, 3), "1.50e12");
+        assert_eq!(super::fmt_sig(-2.0, 4), "-2");
+        assert_eq!(super::fmt_sig(0.0, 4), "0");
+        assert_eq!(super::fmt_sig(f64::NAN, 4), "NaN");
+    }
+
     use super::fmt_number;
 
     #[test]

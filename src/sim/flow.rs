@@ -294,9 +294,9 @@ pub fn run(
                 constraint: format!(
                     "the cylinder radius must be positive, between {} and {} (1e-6 … 1e6 × the \
                      target distance L = {}); the curves depend on Ty/R only",
-                    crate::model::fmt_number(lo),
-                    crate::model::fmt_number(hi),
-                    crate::model::fmt_number(distance)
+                    crate::model::fmt_sig(lo, 4),
+                    crate::model::fmt_sig(hi, 4),
+                    crate::model::fmt_sig(distance, 4)
                 ),
             });
         }
