@@ -72,14 +72,14 @@ fn boards_off_axis_are_found_with_their_true_labels() {
 }
 
 #[test]
-#[ignore = "FAILS today: at 640×480, θ = 58°, the corner front-end finds no corner at all (squares \
-            compressed to ~3 px); partial boards are labelled at 1280×960 (fovea bench detect)"]
 fn partial_boards_at_the_edge_are_labelled_as_the_whole_board_or_dropped() {
     // Boards cut by the image circle (θmax = 60°): every corner reported carries the
-    // label of its true corner, and at least one of them is reported as partial.
+    // label of its true corner, and at least one of them is reported as partial. At
+    // 1280×960: at 640×480, θ = 58°, the squares are compressed to ~3 px and the corner
+    // front-end finds none.
     let mut partial = 0;
     for phi in [0.0, 90.0, 180.0, 270.0] {
-        let v = view(640, 480, pose(58.0, phi, 100.0, [0.0, 0.0]));
+        let v = view(1280, 960, pose(58.0, phi, 100.0, [0.0, 0.0]));
         let seen = v.truth.iter().flatten().count();
         match detect_chessboard(&v.gray, v.width, v.height, &board()) {
             Ok(d) => {
