@@ -423,35 +423,24 @@ fn fovea_run_attention_prints_the_events_live_and_draws_them_on_snapshots() {
     }
 
     // A view that cannot feed it, or none of that name: a clear error.
-    let e = fovea()
-        .args([
-            "run",
-            "--pace",
-            "fast",
-            "--frames",
-            "2",
-            "--attention",
-            "whole",
-        ])
-        .args(["--source", &source])
-        .failed_stderr();
-    assert!(
-        e.contains("view 'whole' cannot feed the attention stage"),
-        "{e}"
-    );
-    let e = fovea()
-        .args([
-            "run",
-            "--pace",
-            "fast",
-            "--frames",
-            "2",
-            "--attention",
-            "polr",
-        ])
-        .args(["--source", &source])
-        .failed_stderr();
-    assert!(e.contains("'polr', which is not in the view set"), "{e}");
+    for (view, says) in [
+        ("whole", "view 'whole' cannot feed the attention stage"),
+        ("polr", "'polr', which is not in the view set"),
+    ] {
+        let e = fovea()
+            .args([
+                "run",
+                "--pace",
+                "fast",
+                "--frames",
+                "2",
+                "--attention",
+                view,
+            ])
+            .args(["--source", &source])
+            .failed_stderr();
+        assert!(e.contains(says), "{e}");
+    }
 }
 
 #[test]

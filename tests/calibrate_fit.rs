@@ -5,20 +5,12 @@
 use fovea::calib::fit::synthetic::{views, Placement};
 use fovea::calib::fit::{calibrate, evaluate, FitError, FitOptions, ViewStatus};
 use fovea::calib::{Calibration, Chessboard};
-use fovea::model::{Camera, Lens, WafIntrinsics, WafLens};
+use fovea::model::{Camera, WafIntrinsics};
 use glam::DVec2;
 use std::path::Path;
 
 fn truth(aspect: f64) -> Camera {
-    let lens = WafLens::new([0.2646, -1.2751, 2.0], 60f64.to_radians()).unwrap();
-    Camera::new(
-        Lens::Waf(lens),
-        (1280, 960),
-        DVec2::new(641.3, 478.6),
-        470.0,
-        aspect,
-    )
-    .unwrap()
+    fovea::calib::fit::synthetic::example_camera(aspect).unwrap()
 }
 
 const BOARD: Chessboard = Chessboard {

@@ -666,9 +666,7 @@ mod cv {
     use crate::calib::{Chessboard, CornerIndex};
     use glam::DVec2;
     use opencv::calib3d;
-    use opencv::core::{self, Mat, Point2f, Point3f, Scalar, Size, TermCriteria, Vector, CV_8UC1};
-    use opencv::imgproc;
-    use opencv::prelude::*;
+    use opencv::core::{self, Mat, Point2f, Point3f, Size, TermCriteria, Vector};
 
     fn err(e: opencv::Error) -> String {
         e.to_string()
@@ -687,18 +685,15 @@ mod cv {
         height: usize,
         (cols, rows): (u32, u32),
     ) -> Result<Option<Vec<DVec2>>, String> {
-        let mut input =
-            Mat::new_rows_cols_with_default(int(height)?, int(width)?, CV_8UC1, Scalar::all(0.0))
-                .map_err(err)?;
-        let bytes = input.data_bytes_mut().map_err(err)?;
-        if bytes.len() != gray.len() {
+        if width.checked_mul(height) != Some(gray.len()) {
             return Err(format!(
-                "a {width}×{height} image needs {} bytes, got {}",
-                bytes.len(),
+                "a {width}×{height} image needs {width}×{height} bytes, got {}",
                 gray.len()
             ));
         }
-        bytes.copy_from_slice(gray);
+        let input =
+            super::super::opencv::mat_u8(height, width, crate::remap::PixelKind::Gray8, Some(gray))
+                .map_err(|e| e.to_string())?;
         let size = Size::new(cols as i32, rows as i32);
         let mut corners: Vector<Point2f> = Vector::new();
         let flags = calib3d::CALIB_CB_ADAPTIVE_THRESH | calib3d::CALIB_CB_NORMALIZE_IMAGE;
@@ -707,17 +702,7 @@ mod cv {
         if !found || corners.len() != (cols * rows) as usize {
             return Ok(None);
         }
-        let criteria =
-            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.001)
-                .map_err(err)?;
-        imgproc::corner_sub_pix(
-            &input,
-            &mut corners,
-            Size::new(5, 5),
-            Size::new(-1, -1),
-            criteria,
-        )
-        .map_err(err)?;
+        super::super::opencv::corner_sub_pix(&input, &mut corners)?;
         Ok(Some(
             corners
                 .iter()

@@ -16,7 +16,7 @@ fn dim(n: usize) -> Result<i32, BenchError> {
     i32::try_from(n).map_err(|_| BenchError::OpenCv(format!("size {n} does not fit a Mat")))
 }
 
-fn mat_u8(
+pub(super) fn mat_u8(
     rows: usize,
     cols: usize,
     kind: PixelKind,
@@ -133,7 +133,7 @@ pub(super) fn find_chessboard(
     subpix: bool,
 ) -> Result<Option<Vec<glam::DVec2>>, String> {
     use opencv::calib3d;
-    use opencv::core::{Point2f, Size, TermCriteria, Vector};
+    use opencv::core::{Point2f, Size, Vector};
     let err = |e: opencv::Error| e.to_string();
     let input = mat_u8(height, width, PixelKind::Gray8, Some(gray)).map_err(|e| e.to_string())?;
     let size = Size::new(cols as i32, rows as i32);
@@ -147,17 +147,7 @@ pub(super) fn find_chessboard(
         return Ok(None);
     }
     if subpix {
-        let criteria =
-            TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.001)
-                .map_err(err)?;
-        imgproc::corner_sub_pix(
-            &input,
-            &mut corners,
-            Size::new(5, 5),
-            Size::new(-1, -1),
-            criteria,
-        )
-        .map_err(err)?;
+        corner_sub_pix(&input, &mut corners)?;
     }
     Ok(Some(
         corners
@@ -165,4 +155,17 @@ pub(super) fn find_chessboard(
             .map(|p| glam::DVec2::new(f64::from(p.x) + 0.5, f64::from(p.y) + 0.5))
             .collect(),
     ))
+}
+
+/// `cornerSubPix` as OpenCV's samples and both benchmarks run it: an 11×11 window, no dead
+/// zone, 30 iterations or 0.001 px.
+pub(super) fn corner_sub_pix(
+    input: &Mat,
+    corners: &mut opencv::core::Vector<opencv::core::Point2f>,
+) -> Result<(), String> {
+    use opencv::core::{Size, TermCriteria};
+    let criteria = TermCriteria::new(core::TermCriteria_COUNT + core::TermCriteria_EPS, 30, 0.001)
+        .map_err(|e| e.to_string())?;
+    imgproc::corner_sub_pix(input, corners, Size::new(5, 5), Size::new(-1, -1), criteria)
+        .map_err(|e| e.to_string())
 }

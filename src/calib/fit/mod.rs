@@ -759,18 +759,10 @@ pub fn evaluate(
 mod tests {
     use super::synthetic::{views, Placement};
     use super::*;
-    use crate::model::{Camera, Lens, WafLens};
+    use crate::model::Camera;
 
     fn truth() -> Camera {
-        let lens = WafLens::new([0.2646, -1.2751, 2.0], 60f64.to_radians()).unwrap();
-        Camera::new(
-            Lens::Waf(lens),
-            (1280, 960),
-            DVec2::new(641.3, 478.6),
-            470.0,
-            1.0,
-        )
-        .unwrap()
+        super::synthetic::example_camera(1.0).unwrap()
     }
 
     const BOARD: Chessboard = Chessboard {

@@ -8,11 +8,26 @@
 
 use super::ViewCorners;
 use crate::calib::{Chessboard, CornerIndex, DetectedCorner, Detection};
-use crate::model::{camera::ray, Camera, Pose};
+use crate::model::{camera::ray, Camera, Lens, ModelError, Pose, WafLens};
 use glam::{DQuat, DVec2, DVec3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
+
+/// The camera the fit's tests and benchmark calibrate: the bundled example lens's
+/// polynomial (`calib/example-waf.ron`: a = (0.2646, −1.2751, 2.0), θmax 60°, rmax 470 px) at
+/// 1280×960, the optical centre off the image centre at (641.3, 478.6), with this pixel
+/// aspect.
+pub fn example_camera(pixel_aspect: f64) -> Result<Camera, ModelError> {
+    let lens = WafLens::new([0.2646, -1.2751, 2.0], 60f64.to_radians())?;
+    Camera::new(
+        Lens::Waf(lens),
+        (1280, 960),
+        DVec2::new(641.3, 478.6),
+        470.0,
+        pixel_aspect,
+    )
+}
 
 /// How the boards are placed.
 #[derive(Debug, Clone, Copy, PartialEq)]
