@@ -118,6 +118,8 @@ pub mod error;
 pub mod frame;
 pub mod io;
 pub mod model;
+#[cfg(feature = "zenoh")]
+pub mod net;
 pub mod pipeline;
 pub mod record;
 pub mod remap;
