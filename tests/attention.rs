@@ -25,6 +25,16 @@ fn a_patch_moving_sideways_is_found_within_a_few_frames_by_a_still_camera() {
         assert!(first <= 3, "{r:?}");
         assert!(r.detection_rate.unwrap() >= 0.8, "{r:?}");
         assert!(r.median_error_deg.unwrap() < 4.0, "{r:?}");
+        // The event's own flow: the patch's motion, in the right direction (at this size
+        // it is about half a polar-view pixel per frame: closer than "no motion", not
+        // exact).
+        let (err, truth) = (
+            r.median_flow_error_deg.unwrap(),
+            r.median_true_flow_deg.unwrap(),
+        );
+        assert!(truth > 0.3, "the patch moves: {r:?}");
+        assert!(err < 0.8 * truth, "{r:?}");
+        assert!(r.flow_phi_sign_agreement.unwrap() >= 0.8, "{r:?}");
     }
 }
 

@@ -146,6 +146,14 @@ pub struct CaseResult {
     /// Median angle between the attention point and the patch's centre over the
     /// detections, degrees.
     pub median_error_deg: Option<f64>,
+    /// Over the detections: median |event flow − the patch's true motion| per frame,
+    /// degrees on the sphere (θ and sin θ · φ).
+    pub median_flow_error_deg: Option<f64>,
+    /// The patch's median true motion per frame over the same frames, degrees.
+    pub median_true_flow_deg: Option<f64>,
+    /// Over the detections where the patch moved in φ: the fraction whose event flow in φ
+    /// has the sign of the true motion.
+    pub flow_phi_sign_agreement: Option<f64>,
     /// Events farther than `hit_deg` from the patch (all events without one).
     pub false_alarms: u64,
     /// False alarms per minute at the configured frame rate.
@@ -200,6 +208,15 @@ pub fn scene_text(config: &EvalConfig, motion: CameraMotion, object: bool) -> St
     )
 }
 
+fn wrap_pi(a: f64) -> f64 {
+    let a = a.rem_euclid(std::f64::consts::TAU);
+    if a > std::f64::consts::PI {
+        a - std::f64::consts::TAU
+    } else {
+        a
+    }
+}
+
 fn angle_between(a: (f64, f64), b: (f64, f64)) -> f64 {
     ray(a.0, a.1).dot(ray(b.0, b.1)).clamp(-1.0, 1.0).acos()
 }
@@ -207,6 +224,10 @@ fn angle_between(a: (f64, f64), b: (f64, f64)) -> f64 {
 struct Track {
     result: CaseResult,
     errors: Vec<f64>,
+    flow_errors: Vec<f64>,
+    true_flows: Vec<f64>,
+    /// (agreeing, compared) signs of the φ flow.
+    phi_signs: (u64, u64),
     rotation_err: f64,
     scale_sum: f64,
     time_s: f64,
@@ -270,6 +291,9 @@ pub fn run_case(
                 detection_rate: None,
                 first_detection: None,
                 median_error_deg: None,
+                median_flow_error_deg: None,
+                median_true_flow_deg: None,
+                flow_phi_sign_agreement: None,
                 false_alarms: 0,
                 false_alarms_per_min: 0.0,
                 rotation_error_deg: 0.0,
@@ -277,6 +301,9 @@ pub fn run_case(
                 stage_us: 0.0,
             },
             errors: Vec::new(),
+            flow_errors: Vec::new(),
+            true_flows: Vec::new(),
+            phi_signs: (0, 0),
             rotation_err: 0.0,
             scale_sum: 0.0,
             time_s: 0.0,
@@ -289,9 +316,11 @@ pub fn run_case(
         _ => 0.0,
     };
     let mut true_scale_sum = 0.0;
+    let mut before: Option<crate::sim::ObjectAngles> = None;
     for i in 0..config.frames {
         let frame = sim.render(i);
         let truth = frame.objects.first().copied().flatten();
+        let last = std::mem::replace(&mut before, truth);
         if i > 0 && motion == CameraMotion::Forward {
             let before = config.distance - (i - 1) as f64 * config.forward_per_frame;
             let after = before - config.forward_per_frame;
@@ -325,6 +354,19 @@ pub fn run_case(
                         r.detections += 1;
                         r.first_detection.get_or_insert(i);
                         track.errors.push(err.to_degrees());
+                        if let (Some(p), Some(e)) = (last, result.events.first()) {
+                            let (dt, dp) = (o.theta - p.theta, wrap_pi(o.phi - p.phi));
+                            let s = o.theta.sin();
+                            let (et, ep) = (e.flow_theta - dt, e.flow_phi - dp);
+                            track.flow_errors.push(et.hypot(s * ep).to_degrees());
+                            track.true_flows.push(dt.hypot(s * dp).to_degrees());
+                            if dp.abs() > 1e-4 {
+                                track.phi_signs.1 += 1;
+                                if e.flow_phi * dp > 0.0 {
+                                    track.phi_signs.0 += 1;
+                                }
+                            }
+                        }
                     }
                 }
             }
@@ -337,6 +379,12 @@ pub fn run_case(
             (object && r.eligible > 0).then(|| r.detections as f64 / r.eligible as f64);
         t.errors.sort_by(f64::total_cmp);
         r.median_error_deg = t.errors.get(t.errors.len() / 2).copied();
+        t.flow_errors.sort_by(f64::total_cmp);
+        t.true_flows.sort_by(f64::total_cmp);
+        r.median_flow_error_deg = t.flow_errors.get(t.flow_errors.len() / 2).copied();
+        r.median_true_flow_deg = t.true_flows.get(t.true_flows.len() / 2).copied();
+        r.flow_phi_sign_agreement =
+            (t.phi_signs.1 > 0).then(|| t.phi_signs.0 as f64 / t.phi_signs.1 as f64);
         r.false_alarms_per_min = r.false_alarms as f64 / (n / config.fps / 60.0);
         r.rotation_error_deg = (t.rotation_err / n).to_degrees();
         r.scale = (t.scale_sum / n, true_scale_sum / n);

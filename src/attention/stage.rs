@@ -124,7 +124,7 @@ fn parabola(a: f64, b: f64, c: f64) -> f64 {
 
 /// Columns `xa..xa + out.len()` of row `ys` (fractional, in `[0, h − 1]`) of a
 /// band-shaped buffer moved right by `shift` columns (fractional, wrapping):
-/// `out[i] = buf(xa + i − shift, ys)`, bilinear.
+/// `out[i] = buf(xa + i − shift, ys)`, bilinear; `xa + i` wraps around too.
 fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, out: &mut [f32]) {
     let y0f = ys.floor();
     let fy = ys - y0f;
@@ -141,10 +141,7 @@ fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, o
     let mut x = xa;
     let mut i = 0;
     while i < out.len() {
-        let mut x0 = x + offset;
-        if x0 >= w {
-            x0 -= w;
-        }
+        let x0 = (x + offset) % w;
         // The run where x0 + 1 stays inside the row: no wrapping, vectorisable.
         let run = (w - 1 - x0).min(out.len() - i);
         if run > 0 {
@@ -950,84 +947,129 @@ impl Attention {
         }
     }
 
-    /// An event's residual flow (θ, φ per frame): block matching of its strongest cells
-    /// around the ego-motion, weighted by their residual change.
+    /// An event's residual flow (θ, φ per frame): block matching of the box around its
+    /// cells (every row of cells it touches, the columns from its first to its last cell
+    /// around the circle) against the previous frame moved by the ego-motion. The whole
+    /// box, not cell by cell: a cell of a textured object sees a few pixels of a periodic
+    /// or edge-only pattern whose best match can be off by a period or point backwards;
+    /// the box holds the object in both frames, so its own displacement wins.
     fn event_flow(&self, start: usize, end: usize) -> (f64, f64) {
+        /// The box's largest width (columns) and the rows it uses at most (rows are
+        /// subsampled beyond): bounded work per event.
+        const MAX_W: usize = 128;
+        const MAX_ROWS: usize = 48;
         let ncx = self.cx.len() - 1;
         let (w, bh) = (self.w, self.bh);
+        let Some(&first) = self.members.get(start) else {
+            return (0.0, 0.0);
+        };
+        let c_ref = (first % ncx) as isize;
+        let half = (ncx / 2) as isize;
+        let (mut dmin, mut dmax) = (0isize, 0isize);
+        let (mut ya, mut yb) = (usize::MAX, 0usize);
+        for &i in &self.members[start..end] {
+            let r = self.first_periphery + i / ncx;
+            ya = ya.min(self.cy[r]);
+            yb = yb.max(self.cy[r + 1]);
+            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
+        let mut xa = self.cx[c_first];
+        let mut bw: usize = (dmin..=dmax)
+            .map(|d| {
+                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
+                self.cx[c + 1] - self.cx[c]
+            })
+            .sum();
+        if bw > MAX_W {
+            xa = (xa + (bw - MAX_W) / 2) % w;
+            bw = MAX_W;
+        }
+        let bw = bw.min(w);
+        if ya >= yb || bw == 0 {
+            return (0.0, 0.0);
+        }
+        let row_step = (yb - ya).div_ceil(MAX_ROWS).max(1);
+        let rows = (yb - ya).div_ceil(row_step);
         let shift = self.ego.dphi / self.dphi;
         let b = (self.config.search_px / self.k1).max(1) as isize;
-        let (mut sw, mut st, mut sp) = (0.0, 0.0, 0.0);
-        // Bounded work: at most 8 cells of an event.
-        for &i in self.members[start..end].iter().take(8) {
-            let r = self.first_periphery + i / ncx;
-            let c = i % ncx;
-            let (ya, yb, xa, xb) = (self.cy[r], self.cy[r + 1], self.cx[c], self.cx[c + 1]);
-            let cost = |dx: isize, dy: isize| -> f64 {
-                let (mut acc, mut n) = (0.0f32, 0usize);
-                let mut buf = [0.0f32; 64];
-                for y in ya..yb {
-                    let yy = y as isize - dy;
-                    if yy < 0 || yy >= bh as isize {
-                        continue;
-                    }
-                    let ys = self.src_row[yy as usize];
-                    if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
-                        continue;
-                    }
-                    let out = &mut buf[..xb - xa];
-                    warp_range(&self.prev, w, bh, ys, shift + dx as f64, xa, out);
-                    let now = &self.cur[y * w + xa..y * w + xb];
-                    acc += now
-                        .iter()
-                        .zip(out.iter())
-                        .map(|(a, b)| (a - b).abs())
-                        .sum::<f32>();
-                    n += xb - xa;
+        let mut now = [0.0f32; MAX_W];
+        let mut then = [0.0f32; MAX_W];
+        let cost = |dx: isize, dy: isize, now: &mut [f32; MAX_W], then: &mut [f32; MAX_W]| {
+            let (mut acc, mut n) = (0.0f32, 0usize);
+            for y in (ya..yb).step_by(row_step) {
+                let yy = y as isize - dy;
+                if yy < 0 || yy >= bh as isize {
+                    continue;
                 }
-                if n * 2 < (yb - ya) * (xb - xa) {
-                    f64::INFINITY
-                } else {
-                    f64::from(acc) / n as f64
+                let ys = self.src_row[yy as usize];
+                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                    continue;
                 }
-            };
-            // Every other displacement, then the neighbours of the best.
-            let mut best = (f64::INFINITY, 0isize, 0isize);
-            for dy in (-b..=b).step_by(2) {
-                for dx in (-b..=b).step_by(2) {
-                    let v = cost(dx, dy);
+                warp_range(
+                    &self.prev,
+                    w,
+                    bh,
+                    ys,
+                    shift + dx as f64,
+                    xa,
+                    &mut then[..bw],
+                );
+                // The current row's box columns (shift 0, exact row: a copy with wrap).
+                warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut now[..bw]);
+                acc += now[..bw]
+                    .iter()
+                    .zip(&then[..bw])
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f32>();
+                n += bw;
+            }
+            if n * 2 < rows * bw {
+                f64::INFINITY
+            } else {
+                f64::from(acc) / n as f64
+            }
+        };
+        // Every other displacement, then the neighbours of the best.
+        let mut best = (f64::INFINITY, 0isize, 0isize);
+        for dy in (-b..=b).step_by(2) {
+            for dx in (-b..=b).step_by(2) {
+                let v = cost(dx, dy, &mut now, &mut then);
+                if v < best.0 {
+                    best = (v, dx, dy);
+                }
+            }
+        }
+        let (cx0, cy0) = (best.1, best.2);
+        for dy in cy0 - 1..=cy0 + 1 {
+            for dx in cx0 - 1..=cx0 + 1 {
+                if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
+                    let v = cost(dx, dy, &mut now, &mut then);
                     if v < best.0 {
                         best = (v, dx, dy);
                     }
                 }
             }
-            let (cx0, cy0) = (best.1, best.2);
-            for dy in cy0 - 1..=cy0 + 1 {
-                for dx in cx0 - 1..=cx0 + 1 {
-                    if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                        let v = cost(dx, dy);
-                        if v < best.0 {
-                            best = (v, dx, dy);
-                        }
-                    }
-                }
-            }
-            if !best.0.is_finite() {
-                continue;
-            }
-            let (_, bx, by) = best;
-            let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
-            let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
-            let wgt = f64::from(self.cells[i].residual_change) / self.row_tau[i / ncx];
-            let mid = (ya + yb) / 2;
-            sw += wgt;
-            st += wgt * fy * self.dtheta[mid.min(bh - 1)];
-            sp += wgt * fx * self.dphi;
         }
-        if sw > 0.0 {
-            (st / sw, sp / sw)
-        } else {
-            (0.0, 0.0)
+        if !best.0.is_finite() {
+            return (0.0, 0.0);
         }
+        let (_, bx, by) = best;
+        let fx = bx as f64
+            + parabola(
+                cost(bx - 1, by, &mut now, &mut then),
+                best.0,
+                cost(bx + 1, by, &mut now, &mut then),
+            );
+        let fy = by as f64
+            + parabola(
+                cost(bx, by - 1, &mut now, &mut then),
+                best.0,
+                cost(bx, by + 1, &mut now, &mut then),
+            );
+        let mid = ((ya + yb) / 2).min(bh - 1);
+        (fy * self.dtheta[mid], fx * self.dphi)
     }
 }

@@ -82,6 +82,8 @@ pub fn run(args: AttentionArgs) -> Result<()> {
         "rate",
         "first",
         "error°",
+        "flow err°/true°",
+        "φ-flow sign",
         "false/min",
         "roll err°",
         "scale est/true",
@@ -101,6 +103,12 @@ pub fn run(args: AttentionArgs) -> Result<()> {
             opt(c.detection_rate, 2),
             c.first_detection.map_or("-".into(), |f| f.to_string()),
             opt(c.median_error_deg, 2),
+            format!(
+                "{}/{}",
+                opt(c.median_flow_error_deg, 2),
+                opt(c.median_true_flow_deg, 2)
+            ),
+            opt(c.flow_phi_sign_agreement, 2),
             format!("{:.0}", c.false_alarms_per_min),
             format!("{:.3}", c.rotation_error_deg),
             format!("{:.4}/{:.4}", c.scale.0, c.scale.1),

@@ -215,7 +215,58 @@ struct Paced {
     kernels_cold_sum_ms: f64,
     /// p50 latency over that.
     p50_over_cold_kernels: f64,
+    /// Process CPU time per frame (user + system, every thread), ms.
+    cpu_ms_per_frame: f64,
+    /// The same run with low-latency waiting off (every wait blocks), right after.
+    blocking: Blocking,
     reload: Reload,
+}
+
+/// The paced run with [`fovea::pipeline::PipelineBuilder::low_latency`] off.
+#[derive(Debug, Serialize)]
+struct Blocking {
+    latency_ms_p50: f64,
+    latency_ms_p99: f64,
+    latency_parts_ms_p50: Option<fovea::pipeline::LatencyPartsMs>,
+    cpu_ms_per_frame: f64,
+}
+
+/// User + system CPU time of this process so far, ms.
+fn cpu_ms() -> f64 {
+    // SAFETY: getrusage fills the struct it is given; RUSAGE_SELF is always valid.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return f64::NAN;
+    }
+    let ms = |t: libc::timeval| t.tv_sec as f64 * 1e3 + t.tv_usec as f64 / 1e3;
+    ms(u.ru_utime) + ms(u.ru_stime)
+}
+
+/// One paced steady run: its statistics and the process CPU per frame, ms.
+fn steady_run(
+    input: &Path,
+    calib: &Calibration,
+    frames: u64,
+    fps: f64,
+    low_latency: bool,
+) -> Result<(Stats, f64)> {
+    let cpu0 = cpu_ms();
+    let pipeline = Pipeline::builder()
+        .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
+        .calibration(calib.clone())
+        .max_frames(frames)
+        .low_latency(low_latency)
+        .start()
+        .with_context(|| format!("replaying {}", input.display()))?;
+    let sub = pipeline.subscribe(None, 64);
+    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
+        if let Event::Status(Status::Stopped) = e {
+            break;
+        }
+    }
+    let stats = pipeline.stop();
+    let cpu = (cpu_ms() - cpu0) / stats.frames_out.max(1) as f64;
+    Ok((stats, cpu))
 }
 
 #[derive(Debug, Serialize)]
@@ -345,19 +396,8 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
     let cold_ms = kernel_times(input, calib, Some(Duration::from_secs_f64(1.0 / fps)))?;
     let kernels_cold_sum_ms: f64 = cold_ms.iter().map(|k| k.1).sum();
 
-    let pipeline = Pipeline::builder()
-        .source(SourceSpec::Replay(input.to_path_buf()), paced_options(fps))
-        .calibration(calib.clone())
-        .max_frames(frames)
-        .start()
-        .with_context(|| format!("replaying {}", input.display()))?;
-    let sub = pipeline.subscribe(None, 64);
-    while let Some(e) = sub.recv_timeout(Duration::from_secs(30)) {
-        if let Event::Status(Status::Stopped) = e {
-            break;
-        }
-    }
-    let steady = pipeline.stop();
+    let (steady, cpu_ms_per_frame) = steady_run(input, calib, frames, fps, true)?;
+    let (blocking, blocking_cpu) = steady_run(input, calib, frames, fps, false)?;
     let ms = |v: Option<f64>| v.unwrap_or(f64::NAN);
 
     // The reload run: reconfigure once a second with the same calibration and views (a
@@ -446,6 +486,13 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
         p50_over_kernels: p50 / kernels_sum_ms,
         kernels_cold_sum_ms,
         p50_over_cold_kernels: p50 / kernels_cold_sum_ms,
+        cpu_ms_per_frame,
+        blocking: Blocking {
+            latency_ms_p50: ms(blocking.latency_ms_p50),
+            latency_ms_p99: ms(blocking.latency_ms_p99),
+            latency_parts_ms_p50: blocking.latency_parts_ms_p50,
+            cpu_ms_per_frame: blocking_cpu,
+        },
         reload: Reload {
             reconfigurations: reload_stats.reconfigurations,
             reconfigure_ms_max: windows.iter().map(|w| w.2 * 1e3).fold(0.0, f64::max),
@@ -724,6 +771,23 @@ pub fn run(args: PipelineArgs) -> Result<()> {
     if let Some(parts) = &p.latency_parts_ms_p50 {
         text.push_str(&format!(
             "where the latency went (medians), ms: queue {:.3}, decode {:.3}, render + publish {:.3}\n",
+            parts.queue, parts.decode, parts.render
+        ));
+    }
+    let b = &p.blocking;
+    text.push_str(&format!(
+        "low-latency waiting: CPU {:.3} ms per frame; off (every wait blocks): p50 {:.3} ms, p99 {:.3} ms, \
+         CPU {:.3} ms per frame (p50 on / off {:.3}, CPU on / off {:.3})\n",
+        p.cpu_ms_per_frame,
+        b.latency_ms_p50,
+        b.latency_ms_p99,
+        b.cpu_ms_per_frame,
+        p.latency_ms_p50 / b.latency_ms_p50,
+        p.cpu_ms_per_frame / b.cpu_ms_per_frame,
+    ));
+    if let Some(parts) = &b.latency_parts_ms_p50 {
+        text.push_str(&format!(
+            "  off: queue {:.3}, decode {:.3}, render + publish {:.3}\n",
             parts.queue, parts.decode, parts.render
         ));
     }

@@ -64,6 +64,7 @@
 //! ```
 
 mod attention;
+mod cadence;
 #[cfg(feature = "png")]
 mod png;
 mod process;
@@ -259,6 +260,7 @@ pub struct PipelineBuilder {
     backoff: (Duration, Duration),
     max_frames: Option<u64>,
     parallel_views: bool,
+    low_latency: bool,
     sinks: Vec<Box<dyn Sink>>,
     lossless: bool,
     attention: Option<AttentionSpec>,
@@ -277,6 +279,7 @@ impl Default for PipelineBuilder {
             backoff: (Duration::from_millis(50), Duration::from_secs(2)),
             max_frames: None,
             parallel_views: true,
+            low_latency: true,
             sinks: Vec::new(),
             lossless: false,
             attention: None,
@@ -358,6 +361,16 @@ impl PipelineBuilder {
     /// core besides the processing thread) or all on the processing thread.
     pub fn parallel_views(mut self, parallel: bool) -> Self {
         self.parallel_views = parallel;
+        self
+    }
+
+    /// Low-latency waiting (default on): around the predicted arrival of each frame of a
+    /// steady source, the processing thread and the view workers poll instead of
+    /// blocking, so no thread has to be woken to handle a frame (0.1–0.5 ms per hand-off on
+    /// an idle machine); the cost is a fraction of a millisecond of CPU per frame and
+    /// thread (`fovea bench pipeline` measures both). Off: every wait blocks.
+    pub fn low_latency(mut self, on: bool) -> Self {
+        self.low_latency = on;
         self
     }
 
@@ -560,6 +573,7 @@ impl PipelineBuilder {
             let ctx = ProcessCtx {
                 set: Arc::new(set),
                 workers,
+                low_latency: self.low_latency,
                 publisher: publisher.clone(),
                 counters: counters.clone(),
                 control: control_rx,

@@ -12,6 +12,7 @@
 //! the new view set was built by the caller, so the swap costs no frame.
 
 use super::attention::AttentionOutput;
+use super::cadence::{poll_until, Cadence};
 use super::publisher::{lock, Publisher};
 use super::ring::ArcRing;
 use super::sink::chain;
@@ -22,10 +23,10 @@ use crate::attention::Attention;
 use crate::frame::decode::{as_packed, Decoder};
 use crate::frame::{Frame, FrameFormat};
 use crate::remap::{Image, ImageRef, PixelKind, RemapError};
-use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender};
+use crossbeam_channel::{bounded, Receiver, RecvTimeoutError, Sender, TryRecvError};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Output slots kept per view: enough for subscribers that keep up and a few that lag; a
 /// subscriber holding more makes the ring allocate (and free) the extra ones.
@@ -40,6 +41,12 @@ pub(crate) struct Reload {
 /// The input size the processing thread is rendering for, shared with reconfiguration
 /// (which builds the new set for it).
 pub(crate) type CurrentFormat = Arc<Mutex<FrameFormat>>;
+
+/// What a view worker is handed: a view to render, or "a frame is due: poll until then".
+enum Work {
+    Render(Job),
+    Awake(Instant),
+}
 
 struct Job {
     set: Arc<ViewSet>,
@@ -89,6 +96,32 @@ pub(crate) fn panic_message(payload: &(dyn std::any::Any + Send)) -> String {
     }
 }
 
+/// A view worker: render what it is handed; after a wake-up, poll until the frame's first
+/// job arrives or the window passes, then block again.
+fn worker(jobs: &Receiver<Work>, done: &Sender<Done>) {
+    let mut awake_until: Option<Instant> = None;
+    loop {
+        let polled = awake_until
+            .take()
+            .and_then(|until| poll_until(until, || jobs.try_recv().ok()));
+        let work = match polled {
+            Some(w) => w,
+            None => match jobs.recv() {
+                Ok(w) => w,
+                Err(_) => return,
+            },
+        };
+        match work {
+            Work::Render(job) => {
+                if done.send(run_job(job)).is_err() {
+                    return;
+                }
+            }
+            Work::Awake(until) => awake_until = Some(until),
+        }
+    }
+}
+
 fn run_job(job: Job) -> Done {
     let Job {
         set,
@@ -130,6 +163,9 @@ fn run_job(job: Job) -> Done {
 pub(crate) struct ProcessCtx {
     pub(crate) set: Arc<ViewSet>,
     pub(crate) workers: usize,
+    /// Poll instead of blocking around the predicted arrival of each frame
+    /// ([`super::cadence`]).
+    pub(crate) low_latency: bool,
     pub(crate) publisher: Arc<Publisher>,
     pub(crate) counters: Arc<Mutex<Counters>>,
     pub(crate) control: Receiver<Reload>,
@@ -196,8 +232,9 @@ impl ProcessCtx {
             decoded: Arc::new(Vec::new()),
             last_failure: None,
         };
-        let cap = super::viewset::MAX_VIEWS;
-        let (jobs_tx, jobs_rx) = bounded::<Job>(cap);
+        // Room for every view of a frame and the wake-ups sent before it.
+        let cap = super::viewset::MAX_VIEWS + 8;
+        let (jobs_tx, jobs_rx) = bounded::<Work>(cap);
         let (done_tx, done_rx) = bounded::<Done>(cap);
         std::thread::scope(|scope| {
             for i in 0..self.workers {
@@ -205,25 +242,25 @@ impl ProcessCtx {
                 let done = done_tx.clone();
                 let spawned = std::thread::Builder::new()
                     .name(format!("fovea-view-{i}"))
-                    .spawn_scoped(scope, move || {
-                        for job in jobs.iter() {
-                            if done.send(run_job(job)).is_err() {
-                                break;
-                            }
-                        }
-                    });
+                    .spawn_scoped(scope, move || worker(&jobs, &done));
                 if let Err(e) = spawned {
                     // Fewer workers: the processing thread renders what they would have.
                     tracing::warn!("pipeline: cannot start a view worker: {e}");
                 }
             }
             drop(done_tx);
+            let mut cadence = Cadence::default();
+            let mut awake = false;
             loop {
                 if let Ok(reload) = self.control.try_recv() {
                     self.install(&mut state, reload);
                 }
-                match rx.recv_timeout(Duration::from_millis(10)) {
-                    Ok(captured) => self.frame(&mut state, captured, &jobs_tx, &jobs_rx, &done_rx),
+                match self.next_frame(&rx, &cadence, &mut awake, &jobs_tx) {
+                    Ok(captured) => {
+                        cadence.observe(captured.at);
+                        awake = false;
+                        self.frame(&mut state, captured, &jobs_tx, &jobs_rx, &done_rx);
+                    }
                     Err(RecvTimeoutError::Timeout) => {}
                     Err(RecvTimeoutError::Disconnected) => break,
                 }
@@ -239,6 +276,44 @@ impl ProcessCtx {
     }
 
     /// Swap in a new view set between two frames.
+    /// The next captured frame: blocking (at most 10 ms, so reloads are taken), or — in
+    /// low-latency mode, inside the window where the next frame is due — polling, with the
+    /// view workers woken to poll too.
+    fn next_frame(
+        &self,
+        rx: &Receiver<Captured>,
+        cadence: &Cadence,
+        awake: &mut bool,
+        jobs_tx: &Sender<Work>,
+    ) -> Result<Captured, RecvTimeoutError> {
+        let tick = Duration::from_millis(10);
+        let Some((start, end)) = cadence.window().filter(|_| self.low_latency) else {
+            return rx.recv_timeout(tick);
+        };
+        let now = Instant::now();
+        if now < start {
+            return rx.recv_timeout((start - now).min(tick));
+        }
+        if now >= end {
+            return rx.recv_timeout(tick);
+        }
+        if !*awake {
+            *awake = true;
+            for _ in 0..self.workers {
+                // Full only if the workers are stuck; then they are not waiting anyway.
+                let _ = jobs_tx.try_send(Work::Awake(end));
+            }
+        }
+        match poll_until(end, || match rx.try_recv() {
+            Ok(c) => Some(Ok(c)),
+            Err(TryRecvError::Disconnected) => Some(Err(RecvTimeoutError::Disconnected)),
+            Err(TryRecvError::Empty) => None,
+        }) {
+            Some(r) => r,
+            None => Err(RecvTimeoutError::Timeout),
+        }
+    }
+
     fn install(&self, state: &mut State, reload: Reload) {
         let Reload { set, done } = reload;
         let change = ViewsChange::between(&state.set, &set);
@@ -284,8 +359,8 @@ impl ProcessCtx {
         &self,
         state: &mut State,
         captured: Captured,
-        jobs_tx: &Sender<Job>,
-        jobs_rx: &Receiver<Job>,
+        jobs_tx: &Sender<Work>,
+        jobs_rx: &Receiver<Work>,
         done_rx: &Receiver<Done>,
     ) {
         let Captured { frame, at } = captured;
@@ -364,12 +439,15 @@ impl ProcessCtx {
                 src: input.clone(),
                 slot,
             };
-            match jobs_tx.try_send(job) {
+            match jobs_tx.try_send(Work::Render(job)) {
                 Ok(()) => pending += 1,
-                // Cannot happen (the channel holds MAX_VIEWS jobs and is empty between
-                // frames); render it here rather than lose it.
+                // Cannot happen (the channel holds MAX_VIEWS jobs and the wake-ups and is
+                // empty between frames); render it here rather than lose it.
                 Err(e) => {
-                    let done = run_job(e.into_inner());
+                    let Work::Render(job) = e.into_inner() else {
+                        continue;
+                    };
+                    let done = run_job(job);
                     if self.finish_view(state, done, at) {
                         ok += 1;
                     }
@@ -384,10 +462,11 @@ impl ProcessCtx {
             let done = match done_rx.try_recv() {
                 Ok(done) => done,
                 Err(_) => match jobs_rx.try_recv() {
-                    Ok(job) => run_job(job),
-                    Err(_) => match done_rx.recv() {
-                        Ok(done) => done,
-                        Err(_) => break,
+                    Ok(Work::Render(job)) => run_job(job),
+                    Ok(Work::Awake(_)) => continue,
+                    Err(_) => match self.wait_done(done_rx) {
+                        Some(done) => done,
+                        None => break,
                     },
                 },
             };
@@ -427,6 +506,23 @@ impl ProcessCtx {
                 render_ns: latency.saturating_sub(decoded_at.as_nanos() as u64),
             });
         });
+    }
+
+    /// A worker's result: it is rendering, so in low-latency mode poll for it (a few ms at
+    /// most) rather than block; `None` when every worker is gone.
+    fn wait_done(&self, done_rx: &Receiver<Done>) -> Option<Done> {
+        if self.low_latency {
+            let until = Instant::now() + Duration::from_millis(5);
+            let polled = poll_until(until, || match done_rx.try_recv() {
+                Ok(d) => Some(Some(d)),
+                Err(TryRecvError::Disconnected) => Some(None),
+                Err(TryRecvError::Empty) => None,
+            });
+            if let Some(got) = polled {
+                return got;
+            }
+        }
+        done_rx.recv().ok()
     }
 
     /// Publish one rendered view (or report why it failed); the slot goes back to its ring.
@@ -565,6 +661,7 @@ mod tests {
         let ctx = ProcessCtx {
             set: set.clone(),
             workers: 0,
+            low_latency: true,
             publisher: publisher.clone(),
             counters: Arc::new(Mutex::new(Counters::new())),
             control,
