@@ -782,3 +782,65 @@ fn snapshots_write_whole_pngs_of_the_views_asked_for() {
         assert!(w[1] >= w[0] - w[0] % 2 + 2, "{seqs:?}");
     }
 }
+
+/// The rolling recorder carries the attention stream: each segment holds, on its
+/// `/STREAM/attention` channel, the stage's output for frames it holds.
+#[test]
+fn the_rolling_recorder_records_the_attention_stream_beside_the_frames() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let views = "ViewConfig(views: [(kind: Polar(rings: Some(48), sectors: Some(96)))])";
+    let cfg = config(
+        dir.path(),
+        &recording(),
+        Some(&format!("dir: \"{}\"", rec.display())),
+        views,
+    );
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let text = text.replace(
+        "record: Some(",
+        "attention: Some((view: \"polar\")),\n        record: Some(",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let (ok, out) = check(&cfg);
+    assert!(ok, "{out}");
+    let mut d = Daemon::start(dir.path(), &cfg, &[], None);
+    d.wait_for("READY=1", |m, _| count(m, "READY=1") == 1);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
+    let pool = FramePool::new(4);
+    let (mut frames, mut messages) = (0usize, 0usize);
+    for (path, _) in read_segments(&rec) {
+        let mut reader = RecordingReader::open(&path).unwrap();
+        reader.keep_json(true);
+        let mut seqs = std::collections::BTreeSet::new();
+        while let Some(f) = reader.next_frame(&pool).unwrap() {
+            seqs.insert(f.frame.sequence as u32);
+        }
+        let json = reader.take_json();
+        let channels = reader.json_channels();
+        if !json.is_empty() {
+            assert_eq!(channels.len(), 1, "{}", path.display());
+            assert!(channels[0].topic.ends_with("/attention"), "{channels:?}");
+        }
+        for m in &json {
+            assert!(
+                seqs.contains(&m.sequence),
+                "{}: message {} without its frame",
+                path.display(),
+                m.sequence
+            );
+            let v: serde_json::Value = serde_json::from_str(&m.json).unwrap();
+            assert_eq!(v["view"], "polar");
+        }
+        frames += seqs.len();
+        messages += json.len();
+    }
+    assert!(frames > 5, "{frames} frames recorded\n{}", d.log());
+    // Every frame but the last few in flight at the stop has its message.
+    assert!(
+        messages + 4 >= frames && messages > 0,
+        "{messages} messages for {frames} frames\n{}",
+        d.log()
+    );
+}

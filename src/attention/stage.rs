@@ -428,7 +428,7 @@ impl Attention {
         self.coarse_search();
         self.global_lk();
         self.global_lk();
-        self.lk_pass(1);
+        self.lk_pass(2);
         self.refine(false);
         self.detect();
         Ok(self.output())
@@ -549,19 +549,56 @@ impl Attention {
         }
     }
 
-    /// Search the rotation (band columns) over ±max on the reduced band at the current scale.
-    fn search_rotation(&mut self) {
-        let step = self.k as f64;
-        let max_px = self.config.max_rotation_deg.to_radians() / self.dphi;
-        let m = (max_px / step).ceil() as i64;
+    /// The best of `lo..=hi` by `cost`; when that is a warm window around the last
+    /// frame's estimate and the best lies on its edge (the motion changed more than the
+    /// window), the best of the whole range `-m..=m`.
+    fn best_step(
+        &mut self,
+        (lo, hi): (i64, i64),
+        m: i64,
+        mut cost: impl FnMut(&mut Self, i64) -> f64,
+    ) -> (f64, i64) {
         let mut best = (f64::INFINITY, 0i64);
-        let mut costs = [f64::INFINITY; 3];
-        for i in -m..=m {
-            let c = self.coarse_cost(i as f64 * step);
+        for i in lo..=hi {
+            let c = cost(self, i);
             if c < best.0 {
                 best = (c, i);
             }
         }
+        let on_edge = (best.1 == lo && lo > -m) || (best.1 == hi && hi < m);
+        if (lo, hi) != (-m, m) && (on_edge || !best.0.is_finite()) {
+            for i in (-m..lo).chain(hi + 1..=m) {
+                let c = cost(self, i);
+                if c < best.0 {
+                    best = (c, i);
+                }
+            }
+        }
+        best
+    }
+
+    /// The steps to search: all of `-m..=m`, or two either side of `center` (the last
+    /// frame's estimate, in steps).
+    fn window(center: Option<f64>, m: i64) -> (i64, i64) {
+        match center.filter(|c| c.is_finite()) {
+            Some(c) => {
+                let i0 = (c.round() as i64).clamp(-m, m);
+                ((i0 - 2).max(-m), (i0 + 2).min(m))
+            }
+            None => (-m, m),
+        }
+    }
+
+    /// Search the rotation (band columns) over ±max on the reduced band at the current
+    /// scale; warm (`center`, radians: the last frame's), two steps either side of it
+    /// first, the whole range only if the best is on the window's edge.
+    fn search_rotation(&mut self, center: Option<f64>) {
+        let step = self.k as f64;
+        let max_px = self.config.max_rotation_deg.to_radians() / self.dphi;
+        let m = (max_px / step).ceil() as i64;
+        let mut costs = [f64::INFINITY; 3];
+        let window = Self::window(center.map(|c| c / self.dphi / step), m);
+        let best = self.best_step(window, m, |me, i| me.coarse_cost(i as f64 * step));
         for (d, cost) in costs.iter_mut().enumerate() {
             *cost = self.coarse_cost((best.1 + d as i64 - 1) as f64 * step);
         }
@@ -569,8 +606,9 @@ impl Attention {
         self.ego.dphi = x * step * self.dphi;
     }
 
-    /// Search the scale over ±max on the reduced band at the current rotation.
-    fn search_scale(&mut self) {
+    /// Search the scale over ±max on the reduced band at the current rotation (warm like
+    /// [`Self::search_rotation`]).
+    fn search_scale(&mut self, center: Option<f64>) {
         let rows_per_u = self
             .u
             .windows(2)
@@ -580,14 +618,11 @@ impl Attention {
         let step = (self.k as f64 / rows_per_u).min(max / 4.0).max(1e-4);
         let m = (max / step).ceil() as i64;
         let shift = self.ego.dphi / self.dphi;
-        let mut best = (f64::INFINITY, 0i64);
-        for i in -m..=m {
-            self.set_scale_rows(i as f64 * step, false);
-            let c = self.coarse_cost(shift);
-            if c < best.0 {
-                best = (c, i);
-            }
-        }
+        let window = Self::window(center.map(|c| c / step), m);
+        let best = self.best_step(window, m, |me, i| {
+            me.set_scale_rows(i as f64 * step, false);
+            me.coarse_cost(shift)
+        });
         let mut costs = [0.0; 3];
         for (d, cost) in costs.iter_mut().enumerate() {
             self.set_scale_rows((best.1 + d as i64 - 1) as f64 * step, false);
@@ -597,10 +632,14 @@ impl Attention {
         self.set_scale_rows(self.ego.scale, false);
     }
 
+    /// From the second comparison on, both searches start around the last frame's
+    /// ego-motion (a camera's motion changes little from one frame to the next) and widen
+    /// to the whole range only when the best is on the window's edge.
     fn coarse_search(&mut self) {
-        self.set_scale_rows(0.0, false);
-        self.search_rotation();
-        self.search_scale();
+        let warm = (self.frames > 2).then_some(self.ego);
+        self.set_scale_rows(warm.map_or(0.0, |e| e.scale), false);
+        self.search_rotation(warm.map(|e| e.dphi));
+        self.search_scale(warm.map(|e| e.scale));
     }
 
     /// One Lucas–Kanade step of the two-parameter ego-motion on the reduced band: the
@@ -956,8 +995,8 @@ impl Attention {
     fn event_flow(&self, start: usize, end: usize) -> (f64, f64) {
         /// The box's largest width (columns) and the rows it uses at most (rows are
         /// subsampled beyond): bounded work per event.
-        const MAX_W: usize = 128;
-        const MAX_ROWS: usize = 48;
+        const MAX_W: usize = 96;
+        const MAX_ROWS: usize = 32;
         let ncx = self.cx.len() - 1;
         let (w, bh) = (self.w, self.bh);
         let Some(&first) = self.members.get(start) else {
@@ -995,48 +1034,44 @@ impl Attention {
         let rows = (yb - ya).div_ceil(row_step);
         let shift = self.ego.dphi / self.dphi;
         let b = (self.config.search_px / self.k1).max(1) as isize;
-        let mut now = [0.0f32; MAX_W];
+        // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
+        let mut now = [[0.0f32; MAX_W]; MAX_ROWS];
+        for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
+            warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+        }
         let mut then = [0.0f32; MAX_W];
-        let cost = |dx: isize, dy: isize, now: &mut [f32; MAX_W], then: &mut [f32; MAX_W]| {
-            let (mut acc, mut n) = (0.0f32, 0usize);
-            for y in (ya..yb).step_by(row_step) {
-                let yy = y as isize - dy;
-                if yy < 0 || yy >= bh as isize {
-                    continue;
+        let cost =
+            |dx: isize, dy: isize, now: &[[f32; MAX_W]; MAX_ROWS], then: &mut [f32; MAX_W]| {
+                let (mut acc, mut n) = (0.0f32, 0usize);
+                for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
+                    let yy = y as isize - dy;
+                    if yy < 0 || yy >= bh as isize {
+                        continue;
+                    }
+                    let ys = self.src_row[yy as usize];
+                    if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                        continue;
+                    }
+                    let shifted = shift + dx as f64;
+                    warp_range(&self.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
+                    acc += now[..bw]
+                        .iter()
+                        .zip(&then[..bw])
+                        .map(|(a, b)| (a - b).abs())
+                        .sum::<f32>();
+                    n += bw;
                 }
-                let ys = self.src_row[yy as usize];
-                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
-                    continue;
+                if n * 2 < rows * bw {
+                    f64::INFINITY
+                } else {
+                    f64::from(acc) / n as f64
                 }
-                warp_range(
-                    &self.prev,
-                    w,
-                    bh,
-                    ys,
-                    shift + dx as f64,
-                    xa,
-                    &mut then[..bw],
-                );
-                // The current row's box columns (shift 0, exact row: a copy with wrap).
-                warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut now[..bw]);
-                acc += now[..bw]
-                    .iter()
-                    .zip(&then[..bw])
-                    .map(|(a, b)| (a - b).abs())
-                    .sum::<f32>();
-                n += bw;
-            }
-            if n * 2 < rows * bw {
-                f64::INFINITY
-            } else {
-                f64::from(acc) / n as f64
-            }
-        };
+            };
         // Every other displacement, then the neighbours of the best.
         let mut best = (f64::INFINITY, 0isize, 0isize);
         for dy in (-b..=b).step_by(2) {
             for dx in (-b..=b).step_by(2) {
-                let v = cost(dx, dy, &mut now, &mut then);
+                let v = cost(dx, dy, &now, &mut then);
                 if v < best.0 {
                     best = (v, dx, dy);
                 }
@@ -1046,7 +1081,7 @@ impl Attention {
         for dy in cy0 - 1..=cy0 + 1 {
             for dx in cx0 - 1..=cx0 + 1 {
                 if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                    let v = cost(dx, dy, &mut now, &mut then);
+                    let v = cost(dx, dy, &now, &mut then);
                     if v < best.0 {
                         best = (v, dx, dy);
                     }
@@ -1059,15 +1094,15 @@ impl Attention {
         let (_, bx, by) = best;
         let fx = bx as f64
             + parabola(
-                cost(bx - 1, by, &mut now, &mut then),
+                cost(bx - 1, by, &now, &mut then),
                 best.0,
-                cost(bx + 1, by, &mut now, &mut then),
+                cost(bx + 1, by, &now, &mut then),
             );
         let fy = by as f64
             + parabola(
-                cost(bx, by - 1, &mut now, &mut then),
+                cost(bx, by - 1, &now, &mut then),
                 best.0,
-                cost(bx, by + 1, &mut now, &mut then),
+                cost(bx, by + 1, &now, &mut then),
             );
         let mid = ((ya + yb) / 2).min(bh - 1);
         (fy * self.dtheta[mid], fx * self.dphi)

@@ -24,6 +24,8 @@ pub struct RollingSink {
     recorder: Option<RollingRecorder>,
     shared: SharedRollingState,
     shared_at: Instant,
+    /// The attention output's JSON, reused.
+    json: Vec<u8>,
 }
 
 impl RollingSink {
@@ -36,6 +38,7 @@ impl RollingSink {
             recorder: None,
             shared: Arc::default(),
             shared_at: Instant::now(),
+            json: Vec::with_capacity(4096),
         }
     }
 
@@ -101,7 +104,9 @@ impl Sink for RollingSink {
     }
 
     fn wants(&self) -> SinkInput {
-        SinkInput::raw_frames(32)
+        // The attention stream too, when the camera runs the stage (its messages go into
+        // the segment holding their frame).
+        SinkInput::raw_frames(32).with_attention()
     }
 
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
@@ -122,6 +127,25 @@ impl Sink for RollingSink {
         let events = match item {
             SinkItem::Frame(frame) => rec.write(&frame),
             SinkItem::Status(Status::Streaming(s) | Status::Reconnected(s)) => rec.set_stream(&s),
+            SinkItem::Attention(out) => {
+                self.json.clear();
+                match serde_json::to_writer(&mut self.json, &*out) {
+                    Ok(()) => rec.write_attention(
+                        &out.view,
+                        out.sequence,
+                        out.arrival_unix_ns,
+                        out.timestamp_ns,
+                        &self.json,
+                    ),
+                    Err(e) => {
+                        tracing::debug!(
+                            "camera {}: attention output not encoded: {e}",
+                            self.camera
+                        );
+                        Vec::new()
+                    }
+                }
+            }
             _ => Vec::new(),
         };
         self.report(events);
@@ -146,9 +170,14 @@ impl Sink for RollingSink {
         Ok(SinkReport {
             kept: state.frames_written,
             summary: format!(
-                "{} frames recorded in {} segments under {} ({} skipped while \
+                "{} frames{} recorded in {} segments under {} ({} skipped while \
                  stopped, {} segments deleted for the budget)",
                 state.frames_written,
+                if state.attention_written > 0 {
+                    format!(" and {} attention messages", state.attention_written)
+                } else {
+                    String::new()
+                },
                 state.segments_closed,
                 self.config.dir.display(),
                 state.frames_skipped,

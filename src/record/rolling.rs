@@ -27,7 +27,7 @@
 //! [`RollingRecorder::segment_files`] lists. No threads (the daemon runs it on a pipeline
 //! sink's thread).
 
-use super::{scan, RecordError, Recorder, RecorderOptions, StreamId};
+use super::{scan, JsonChannelId, RecordError, Recorder, RecorderOptions, StreamId};
 use crate::frame::{Frame, StreamInfo};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -134,6 +134,8 @@ pub struct RollingState {
     pub frames_written: u64,
     /// Frames not recorded because recording was stopped.
     pub frames_skipped: u64,
+    /// Attention messages written in this run (each segment holds those of its frames).
+    pub attention_written: u64,
     /// Bytes the prefix's files held at the last look (closed segments + current).
     pub bytes_on_disk: u64,
     /// Why recording is stopped (every cause once), while it is.
@@ -170,6 +172,8 @@ struct Segment {
     path: PathBuf,
     first_ns: u64,
     frames: u64,
+    /// Its attention channel, opened at its first attention message.
+    attention: Option<JsonChannelId>,
     /// When its size was last looked at.
     sized_at: Instant,
     bytes: u64,
@@ -389,6 +393,59 @@ impl RollingRecorder {
         events
     }
 
+    /// Record the attention stage's output for a frame (its JSON,
+    /// [`super::ATTENTION_JSON_SCHEMA`]) on the current segment's channel `/{stream}/attention`
+    /// (opened at the segment's first message, with the view's name in its metadata).
+    /// Written only while a segment is open: a message before the first frame, or while
+    /// recording is stopped, is left out. Never fails: a failure stops the recording like a
+    /// frame's.
+    pub fn write_attention(
+        &mut self,
+        view: &str,
+        sequence: u64,
+        arrival_unix_ns: u64,
+        timestamp_ns: u64,
+        json: &[u8],
+    ) -> Vec<RollingEvent> {
+        let (Some(stream), Some(seg)) = (self.stream.as_ref(), self.segment.as_mut()) else {
+            return Vec::new();
+        };
+        let channel = match seg.attention {
+            Some(c) => c,
+            None => {
+                let mut meta = std::collections::BTreeMap::new();
+                meta.insert("fovea.stream".to_string(), stream.name.clone());
+                meta.insert("fovea.view".to_string(), view.to_string());
+                let topic = format!("/{}/attention", stream.name);
+                match seg.recorder.add_json_channel(
+                    &topic,
+                    super::ATTENTION_SCHEMA,
+                    super::ATTENTION_JSON_SCHEMA,
+                    &meta,
+                ) {
+                    Ok(c) => {
+                        seg.attention = Some(c);
+                        c
+                    }
+                    Err(e) => return vec![self.stop(&e)],
+                }
+            }
+        };
+        match seg.recorder.write_json(
+            channel,
+            sequence as u32,
+            arrival_unix_ns,
+            timestamp_ns,
+            json,
+        ) {
+            Ok(()) => {
+                self.state.attention_written += 1;
+                Vec::new()
+            }
+            Err(e) => vec![self.stop(&e)],
+        }
+    }
+
     /// Close the current segment (the end of the run). A failure is returned as a
     /// [`RollingEvent::Stopped`] (the segment keeps what was flushed before).
     pub fn finish(&mut self) -> Vec<RollingEvent> {
@@ -435,6 +492,7 @@ impl RollingRecorder {
             path,
             first_ns: frame.arrival_unix_ns,
             frames: 0,
+            attention: None,
             sized_at: Instant::now(),
             bytes: 0,
         });
