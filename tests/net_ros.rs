@@ -80,8 +80,21 @@ fn rosbags_decodes_the_image_messages_and_computes_the_same_type_hash() {
     let dir = tempfile::tempdir().unwrap();
     // Odd sizes and frame ids, so every alignment rule is exercised.
     let frames = [
-        (frame("fovea", 3, 5, 3, PixelKind::Gray8, 1_765_000_000_123_456_789), "head_fovea"),
-        (frame("para", 4, 3, 2, PixelKind::Rgb8, 1_765_000_001_000_000_001), "h_p"),
+        (
+            frame(
+                "fovea",
+                3,
+                5,
+                3,
+                PixelKind::Gray8,
+                1_765_000_000_123_456_789,
+            ),
+            "head_fovea",
+        ),
+        (
+            frame("para", 4, 3, 2, PixelKind::Rgb8, 1_765_000_001_000_000_001),
+            "h_p",
+        ),
         (frame("polar", 5, 1, 1, PixelKind::Gray8, 999), "abcd"),
     ];
     let mut paths = Vec::new();
@@ -103,7 +116,10 @@ fn rosbags_decodes_the_image_messages_and_computes_the_same_type_hash() {
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(v["rihs01"], HASH, "rosbags' RIHS01 of sensor_msgs/msg/Image");
+    assert_eq!(
+        v["rihs01"], HASH,
+        "rosbags' RIHS01 of sensor_msgs/msg/Image"
+    );
     assert_eq!(ros::IMAGE_TYPE_HASH, HASH);
     for (m, (f, id)) in v["messages"].as_array().unwrap().iter().zip(&frames) {
         let ns = f.arrival_unix_ns;
@@ -118,7 +134,10 @@ fn rosbags_decodes_the_image_messages_and_computes_the_same_type_hash() {
         assert_eq!(m["is_bigendian"], 0, "{m}");
         assert_eq!(m["step"], f.image.width * channels, "{m}");
         assert_eq!(m["data_hex"], hex(&f.image.data), "{m}");
-        assert_eq!(m["reserialized_equal"], true, "rosbags re-encodes other bytes: {m}");
+        assert_eq!(
+            m["reserialized_equal"], true,
+            "rosbags re-encodes other bytes: {m}"
+        );
     }
     assert_eq!(v["messages"].as_array().unwrap().len(), frames.len());
 }
@@ -174,8 +193,12 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
         .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
         .unwrap();
     config.insert_json5("listen/endpoints", "[]").unwrap();
-    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
-    config.insert_json5("scouting/gossip/enabled", "false").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    config
+        .insert_json5("scouting/gossip/enabled", "false")
+        .unwrap();
     let ros_side = zenoh::open(config).wait().unwrap();
 
     // rmw_zenoh's data key: <domain>/<fully qualified topic>/<DDS type>/<type hash>.
@@ -195,8 +218,20 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
     let node = seen.iter().find(|t| t.contains("/NN/")).unwrap();
     let parts: Vec<&str> = node.split('/').collect();
     assert_eq!(
-        (parts[0], parts[1], parts[2], parts[3] == parts[4], &parts[5..]),
-        ("@ros2_lv", "42", zid.as_str(), true, &["NN", "%", "%robot", "fovea_head"][..]),
+        (
+            parts[0],
+            parts[1],
+            parts[2],
+            parts[3] == parts[4],
+            &parts[5..]
+        ),
+        (
+            "@ros2_lv",
+            "42",
+            zid.as_str(),
+            true,
+            &["NN", "%", "%robot", "fovea_head"][..]
+        ),
         "{node}"
     );
     let nid = parts[3];
@@ -207,19 +242,28 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
     let (pre, post) = publisher.split_once("{eid}").unwrap();
     let token = seen
         .iter()
-        .find(|t| t.starts_with(pre) && t.ends_with(post) && !t[pre.len()..t.len() - post.len()].contains('/'))
+        .find(|t| {
+            t.starts_with(pre)
+                && t.ends_with(post)
+                && !t[pre.len()..t.len() - post.len()].contains('/')
+        })
         .unwrap_or_else(|| panic!("no token like {publisher} in {seen:#?}"));
     assert_eq!(token, fovea_pub.token());
     assert!(seen.iter().any(|t| t.contains("%para%image/")), "{seen:#?}");
 
     // Samples: payload, attachment.
-    let unix_ns = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as u64;
+    let unix_ns = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as u64;
     let f = frame("fovea", 10, 8, 6, PixelKind::Rgb8, unix_ns);
     let deadline = Instant::now() + Duration::from_secs(10);
     let mut got = Vec::new();
     while got.len() < 2 && Instant::now() < deadline {
         fovea_pub.put(&f).unwrap();
-        para_pub.put(&frame("para", 10, 2, 2, PixelKind::Gray8, unix_ns)).unwrap();
+        para_pub
+            .put(&frame("para", 10, 2, 2, PixelKind::Gray8, unix_ns))
+            .unwrap();
         std::thread::sleep(Duration::from_millis(50));
         while let Ok(Some(s)) = sub.try_recv() {
             got.push(s);
@@ -235,18 +279,34 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
         assert_eq!(a.len(), 33, "8 + 8 + 1 + 16 bytes");
         let seq = i64::from_le_bytes(a[..8].try_into().unwrap());
         let stamp = i64::from_le_bytes(a[8..16].try_into().unwrap());
-        assert!(seq > last_seq, "sequence numbers increase from 1: {seq} after {last_seq}");
+        assert!(
+            seq > last_seq,
+            "sequence numbers increase from 1: {seq} after {last_seq}"
+        );
         last_seq = seq;
-        let now = SystemTime::now().duration_since(UNIX_EPOCH).unwrap().as_nanos() as i64;
-        assert!((now - stamp).abs() < 60_000_000_000, "source timestamp {stamp}, now {now}");
+        let now = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .unwrap()
+            .as_nanos() as i64;
+        assert!(
+            (now - stamp).abs() < 60_000_000_000,
+            "source timestamp {stamp}, now {now}"
+        );
         assert_eq!(a[16], 16, "GID length");
-        assert_eq!(&a[17..], &ros::gid(token), "GID = XXH3-128 of the publisher's token");
+        assert_eq!(
+            &a[17..],
+            &ros::gid(token),
+            "GID = XXH3-128 of the publisher's token"
+        );
     }
 
     // Dropping the publishers withdraws the tokens, the node's with the last one.
     drop(fovea_pub);
     let after_one = tokens(&ros_side);
-    assert!(after_one.iter().any(|t| t.contains("/NN/")), "{after_one:#?}");
+    assert!(
+        after_one.iter().any(|t| t.contains("/NN/")),
+        "{after_one:#?}"
+    );
     drop(para_pub);
     let deadline = Instant::now() + Duration::from_secs(10);
     let mut left = tokens(&ros_side);

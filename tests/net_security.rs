@@ -87,6 +87,20 @@ fn serial() -> MutexGuard<'static, ()> {
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// The TLS listener's refusal: its accept loop logs the failed handshake at WARN (with a
+/// hint about open files that does not apply), e.g. `invalid peer certificate:
+/// UnknownIssuer`.
+fn tls_refusal(from: usize) {
+    let l = refusal_logged(
+        from,
+        &[
+            "WARN zenoh_link_tls::unicast",
+            "Hint: increase the system open file limit",
+        ],
+    );
+    eprintln!("refusal: {l}");
+}
+
 fn log_len() -> usize {
     log().lock().unwrap().len()
 }
@@ -173,11 +187,14 @@ fn pki() -> Pki {
         &["localhost", "127.0.0.1"],
         ExtendedKeyUsagePurpose::ServerAuth,
     );
-    let (client_pem, client_key) =
-        leaf(&ca, "tracker", &[], ExtendedKeyUsagePurpose::ClientAuth);
+    let (client_pem, client_key) = leaf(&ca, "tracker", &[], ExtendedKeyUsagePurpose::ClientAuth);
     let (wrong_ca_pem, wrong_ca) = new_ca("unrelated CA");
-    let (wrong_pem, wrong_key) =
-        leaf(&wrong_ca, "tracker", &[], ExtendedKeyUsagePurpose::ClientAuth);
+    let (wrong_pem, wrong_key) = leaf(
+        &wrong_ca,
+        "tracker",
+        &[],
+        ExtendedKeyUsagePurpose::ClientAuth,
+    );
     Pki {
         ca: write("ca.pem", &ca_pem),
         server_cert: write("server.pem", &server_pem),
@@ -256,7 +273,10 @@ fn publisher(cfg: NetConfig, port: u16) -> Publisher {
             })
             .wait()
             .unwrap();
-        let view = session.declare_publisher("fovea/cam/view/x").wait().unwrap();
+        let view = session
+            .declare_publisher("fovea/cam/view/x")
+            .wait()
+            .unwrap();
         let stats = session.declare_publisher("fovea/cam/stats").wait().unwrap();
         let mut i = 0u64;
         while !s.load(Ordering::Relaxed) {
@@ -333,8 +353,14 @@ fn connect(c: &Client, port: u16, wait: Duration, until_views: Option<usize>) ->
             }
         }
     };
-    let views = session.declare_subscriber("fovea/cam/view/x").wait().unwrap();
-    let stats = session.declare_subscriber("fovea/cam/stats").wait().unwrap();
+    let views = session
+        .declare_subscriber("fovea/cam/view/x")
+        .wait()
+        .unwrap();
+    let stats = session
+        .declare_subscriber("fovea/cam/stats")
+        .wait()
+        .unwrap();
     let (mut nv, mut ns) = (0, 0);
     let deadline = Instant::now() + wait;
     while Instant::now() < deadline {
@@ -419,7 +445,7 @@ fn a_plain_tcp_client_of_the_tls_endpoint_gets_nothing() {
     };
     let got = connect(&c, s.publisher.endpoint_port, NOTHING_FOR, None);
     assert_nothing(&got, "plain TCP");
-    refusal_logged(from, &["zenoh_link_tls", "Can not accept TLS connection"]);
+    tls_refusal(from);
 }
 
 #[test]
@@ -432,7 +458,7 @@ fn a_tls_client_without_a_certificate_gets_nothing_under_mutual_tls() {
     };
     let got = connect(&c, s.publisher.endpoint_port, NOTHING_FOR, None);
     assert_nothing(&got, "no client certificate");
-    refusal_logged(from, &["zenoh_link_tls", "Can not accept TLS connection"]);
+    tls_refusal(from);
 }
 
 #[test]
@@ -445,7 +471,7 @@ fn a_client_certificate_from_another_ca_gets_nothing() {
     };
     let got = connect(&c, s.publisher.endpoint_port, NOTHING_FOR, None);
     assert_nothing(&got, "certificate of an unrelated CA");
-    refusal_logged(from, &["zenoh_link_tls", "Can not accept TLS connection"]);
+    tls_refusal(from);
     // Nor does a client that trusts only the unrelated CA accept the server.
     let c = Client {
         ca: Some(&s.pki.wrong_ca),
@@ -459,7 +485,11 @@ fn a_client_certificate_from_another_ca_gets_nothing() {
 fn a_wrong_or_missing_password_gets_nothing() {
     let s = setup();
     for (user, case, line) in [
-        (Some(("tracker", "wrong")), "wrong password", "Invalid password"),
+        (
+            Some(("tracker", "wrong")),
+            "wrong password",
+            "Invalid password",
+        ),
         (Some(("nobody", "s3cret")), "unknown user", "Invalid user"),
         (None, "no credentials", "UsrPwd extension"),
     ] {
@@ -487,24 +517,46 @@ fn keys_outside_the_grant_get_nothing_while_granted_keys_arrive() {
     let got = connect(&c, s.publisher.endpoint_port, NOTHING_FOR, None);
     assert!(got.opened.is_ok(), "{got:?}");
     assert_nothing(&got, "authenticated, no grant");
-    refusal_logged(from, &["access_control", "is unauthorized to", "fovea/cam/view/x"]);
+    refusal_logged(
+        from,
+        &["access_control", "is unauthorized to", "fovea/cam/view/x"],
+    );
     // The tracker: views and info, never stats.
     let from = log_len();
-    let got = connect(&tracker(&s.pki), s.publisher.endpoint_port, Duration::from_secs(3), None);
+    let got = connect(
+        &tracker(&s.pki),
+        s.publisher.endpoint_port,
+        Duration::from_secs(3),
+        None,
+    );
     assert!(got.opened.is_ok(), "{got:?}");
     assert!(got.views >= 5, "granted views did not arrive: {got:?}");
-    assert!(got.info >= 1, "the granted info query got no reply: {got:?}");
+    assert!(
+        got.info >= 1,
+        "the granted info query got no reply: {got:?}"
+    );
     assert_eq!(got.stats, 0, "stats were not granted: {got:?}");
-    refusal_logged(from, &["access_control", "is unauthorized to", "fovea/cam/stats"]);
+    refusal_logged(
+        from,
+        &["access_control", "is unauthorized to", "fovea/cam/stats"],
+    );
 }
 
 #[test]
 fn the_right_certificate_and_password_receive_samples() {
     let s = setup();
     let t0 = Instant::now();
-    let got = connect(&tracker(&s.pki), s.publisher.endpoint_port, FIRST_SAMPLE_WITHIN, Some(3));
+    let got = connect(
+        &tracker(&s.pki),
+        s.publisher.endpoint_port,
+        FIRST_SAMPLE_WITHIN,
+        Some(3),
+    );
     assert!(got.opened.is_ok(), "{got:?}");
-    assert!(got.views >= 3, "no views within {FIRST_SAMPLE_WITHIN:?}: {got:?}");
+    assert!(
+        got.views >= 3,
+        "no views within {FIRST_SAMPLE_WITHIN:?}: {got:?}"
+    );
     assert!(got.info >= 1, "{got:?}");
     eprintln!("first 3 views after {:?}", t0.elapsed());
 }

@@ -400,7 +400,11 @@ impl NetConfig {
             "listen/endpoints",
             json("listen/endpoints", &self.listen)?,
         )?;
-        set(&mut config, "scouting/multicast/enabled", "false".to_string())?;
+        set(
+            &mut config,
+            "scouting/multicast/enabled",
+            "false".to_string(),
+        )?;
         set(&mut config, "scouting/gossip/enabled", "false".to_string())?;
         if let Some(tls) = &self.tls {
             set(
@@ -538,7 +542,12 @@ mod tests {
         ] {
             assert_eq!(classify(e).unwrap().1, reach, "{e}");
         }
-        for e in ["tcp127.0.0.1", "tcp/127.0.0.1", "udp/127.0.0.1:7447", "tcp/"] {
+        for e in [
+            "tcp127.0.0.1",
+            "tcp/127.0.0.1",
+            "udp/127.0.0.1:7447",
+            "tcp/",
+        ] {
             assert!(classify(e).is_err(), "{e}");
         }
     }
@@ -550,15 +559,18 @@ mod tests {
             ..NetConfig::default()
         };
         let e = c.validate().unwrap_err().to_string();
-        assert!(e.starts_with("network: listen[1]: `tcp/0.0.0.0:7447`"), "{e}");
+        assert!(
+            e.starts_with("network: listen[1]: `tcp/0.0.0.0:7447`"),
+            "{e}"
+        );
         assert!(e.contains("expose: true"), "{e}");
         // Exposed, but plain TCP.
-        let c = NetConfig {
-            expose: true,
-            ..c
-        };
+        let c = NetConfig { expose: true, ..c };
         let e = c.validate().unwrap_err().to_string();
-        assert!(e.contains("listen[1]") && e.contains("must be `tls/"), "{e}");
+        assert!(
+            e.contains("listen[1]") && e.contains("must be `tls/"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -566,8 +578,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let pem = |name: &str, label: &str| {
             let p = dir.path().join(name);
-            std::fs::write(&p, format!("-----BEGIN {label}-----\nAA==\n-----END {label}-----\n"))
-                .unwrap();
+            std::fs::write(
+                &p,
+                format!("-----BEGIN {label}-----\nAA==\n-----END {label}-----\n"),
+            )
+            .unwrap();
             p
         };
         let tls = TlsConfig {
@@ -634,12 +649,18 @@ mod tests {
         };
         let e = c.validate().unwrap_err();
         let chain = crate::error::Chain(&e).to_string();
-        assert!(chain.starts_with("network: tls.certificate: cannot read"), "{chain}");
+        assert!(
+            chain.starts_with("network: tls.certificate: cannot read"),
+            "{chain}"
+        );
         assert!(chain.contains("missing.pem"), "{chain}");
         // A key where the certificate should be.
         let key = dir.path().join("k.pem");
-        std::fs::write(&key, "-----BEGIN PRIVATE KEY-----\nAA==\n-----END PRIVATE KEY-----\n")
-            .unwrap();
+        std::fs::write(
+            &key,
+            "-----BEGIN PRIVATE KEY-----\nAA==\n-----END PRIVATE KEY-----\n",
+        )
+        .unwrap();
         let c = NetConfig {
             tls: Some(TlsConfig {
                 certificate: key.clone(),
@@ -650,10 +671,18 @@ mod tests {
             ..NetConfig::default()
         };
         let e = c.validate().unwrap_err().to_string();
-        assert!(e.starts_with("network: tls.certificate:") && e.contains("no PEM CERTIFICATE"), "{e}");
+        assert!(
+            e.starts_with("network: tls.certificate:") && e.contains("no PEM CERTIFICATE"),
+            "{e}"
+        );
         // Password files in Zenoh's format.
         let pw = dir.path().join("users.txt");
-        for (text, ok) in [("a:b\n\nc: d\n", true), ("a:\n", false), ("ab\n", false), ("\n", false)] {
+        for (text, ok) in [
+            ("a:b\n\nc: d\n", true),
+            ("a:\n", false),
+            ("ab\n", false),
+            ("\n", false),
+        ] {
             std::fs::write(&pw, text).unwrap();
             let c = NetConfig {
                 password_file: Some(pw.clone()),

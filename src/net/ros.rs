@@ -550,7 +550,15 @@ mod tests {
 
     #[test]
     fn tokens_and_keys_follow_the_design() {
-        let t = publisher_token(87, "78cf7f7f723020cd89f943acf3eb2710", 0, 11, "/", "talker", "/chatter");
+        let t = publisher_token(
+            87,
+            "78cf7f7f723020cd89f943acf3eb2710",
+            0,
+            11,
+            "/",
+            "talker",
+            "/chatter",
+        );
         // Same shape as the talker's but for type and QoS.
         let want = TALKER_CHATTER
             .replace("std_msgs::msg::dds_::String_", IMAGE_DDS_TYPE)
