@@ -234,7 +234,7 @@ impl Cdr {
         Cdr { buf }
     }
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - 4) % n != 0 {
+        while !self.buf.len().saturating_sub(4).is_multiple_of(n) {
             self.buf.push(0);
         }
     }
@@ -251,7 +251,7 @@ impl Cdr {
     }
     /// A string: u32 length including the terminating NUL, the bytes, NUL.
     fn string(&mut self, s: &str) {
-        self.u32(s.len() as u32 + 1);
+        self.u32(u32::try_from(s.len()).unwrap_or(u32::MAX).saturating_add(1));
         self.buf.extend_from_slice(s.as_bytes());
         self.buf.push(0);
     }
