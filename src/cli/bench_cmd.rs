@@ -26,6 +26,10 @@ pub enum BenchCommand {
     /// The calibration fit against its targets: a simulated 120° set (detected, exact and
     /// noisy corners), OpenCV's photographs beside OpenCV's fisheye calibration, and time.
     Calibrate(super::bench_calibrate::CalibrateBenchArgs),
+    /// Zenoh against the in-process channel: views/s, added latency, CPU per view, over
+    /// loopback TCP and shared memory, to 4 subscribers.
+    #[cfg(feature = "zenoh")]
+    Net(super::bench_net::NetArgs),
 }
 
 /// `fovea bench accuracy` options.
@@ -85,6 +89,8 @@ pub fn run(cmd: BenchCommand) -> Result<()> {
         BenchCommand::Pipeline(args) => super::bench_pipeline::run(args),
         BenchCommand::Detect(args) => super::bench_detect::run(args),
         BenchCommand::Calibrate(args) => super::bench_calibrate::run(args),
+        #[cfg(feature = "zenoh")]
+        BenchCommand::Net(args) => super::bench_net::run(args),
     }
 }
 

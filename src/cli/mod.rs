@@ -10,6 +10,8 @@ mod attention_cmd;
 mod bench_calibrate;
 mod bench_cmd;
 mod bench_detect;
+#[cfg(feature = "zenoh")]
+mod bench_net;
 mod bench_pipeline;
 mod bench_plot;
 mod calibrate_cmd;

@@ -56,6 +56,18 @@ pub struct DaemonConfig {
     pub stop_timeout_s: f64,
     /// The cameras, each its own pipeline (a stereo head has two). At least one.
     pub cameras: Vec<CameraConfig>,
+    /// Publishing over Zenoh (feature `zenoh`): one session for the daemon, listening on
+    /// loopback unless the section says otherwise; every camera publishes its views,
+    /// status, statistics and `info` under `fovea/<camera>/…` (README, "Publishing over
+    /// Zenoh"). `None`: nothing leaves the process. Read at start: a reload that changes it
+    /// is logged and takes effect at the next start.
+    #[cfg(feature = "zenoh")]
+    #[serde(default, skip_serializing)]
+    pub network: Option<crate::net::config::NetConfig>,
+    /// What each camera publishes when `network` is on.
+    #[cfg(feature = "zenoh")]
+    #[serde(default)]
+    pub publish: crate::net::PublishOptions,
 }
 
 /// One camera: source, capture settings, calibration, views and sinks.
@@ -358,6 +370,10 @@ pub fn check(
             ));
         }
     }
+    #[cfg(feature = "zenoh")]
+    if let Some(problem) = network_problem(&config) {
+        return Err(at(&config, None, &problem.0, problem.1));
+    }
     if config.cameras.is_empty() {
         return Err(at(
             &config,
@@ -544,6 +560,19 @@ pub fn check(
         config,
         cameras,
     })
+}
+
+/// What is wrong with the `network` and `publish` sections, as (field, problem).
+#[cfg(feature = "zenoh")]
+fn network_problem(config: &DaemonConfig) -> Option<(String, String)> {
+    if let Some((field, problem)) = config.publish.problem() {
+        return Some((format!("publish.{field}"), problem));
+    }
+    let net = config.network.as_ref()?;
+    match net.zenoh_config() {
+        Ok(_) => None,
+        Err(e) => Some(("network".into(), crate::error::Chain(&e).to_string())),
+    }
 }
 
 /// The config file the daemon reads when none is given.

@@ -78,6 +78,10 @@ pub enum DaemonError {
     /// The signal handlers could not be installed.
     #[error("cannot install the SIGTERM/SIGINT/SIGHUP handlers")]
     Signals(#[source] std::io::Error),
+    /// The Zenoh session of the `network` section did not open.
+    #[cfg(feature = "zenoh")]
+    #[error("network")]
+    Network(#[source] crate::net::NetError),
     /// Cameras did not stop within `stop_timeout_s`.
     #[error(
         "camera(s) {} did not stop within {waited:?}: their recordings may lack their last \
@@ -144,6 +148,12 @@ struct Camera {
     last_stats: Option<Stats>,
     /// When the statistics were last taken.
     stats_at: Option<Instant>,
+    /// Its publishing over Zenoh (the daemon's `network` section), kept across restarts.
+    #[cfg(feature = "zenoh")]
+    net: Option<crate::net::NetCamera>,
+    /// When its statistics were last published.
+    #[cfg(feature = "zenoh")]
+    stats_published_at: Option<Instant>,
 }
 
 impl Camera {
@@ -165,6 +175,10 @@ impl Camera {
             stalled: false,
             last_stats: None,
             stats_at: None,
+            #[cfg(feature = "zenoh")]
+            net: None,
+            #[cfg(feature = "zenoh")]
+            stats_published_at: None,
         }
     }
 
@@ -183,6 +197,51 @@ pub struct Daemon {
     last_reload_error: Option<String>,
     log_level: Option<Box<dyn Fn(tracing::Level) + Send>>,
     on_start: Option<StartHook>,
+    /// The daemon's one Zenoh session (the `network` section), opened by `run`.
+    #[cfg(feature = "zenoh")]
+    session: Option<zenoh::Session>,
+}
+
+/// What a camera's start needs of the daemon's network: its session and what to publish.
+#[cfg(feature = "zenoh")]
+struct NetCtx<'a> {
+    session: &'a zenoh::Session,
+    publish: &'a crate::net::PublishOptions,
+}
+
+/// Declare (once) and configure a camera's publishing before its pipeline starts.
+#[cfg(feature = "zenoh")]
+fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
+    let Some(ctx) = net else { return };
+    let clock = crate::net::sink::clock_of(&cam.checked.config.source);
+    match &cam.net {
+        Some(n) => {
+            n.configure(&cam.checked.calibration, &cam.checked.views);
+            n.set_clock(clock);
+        }
+        None => match crate::net::NetCamera::declare(
+            ctx.session,
+            &cam.checked.config.name,
+            &cam.checked.calibration,
+            &cam.checked.views,
+            clock,
+            ctx.publish.clone(),
+        ) {
+            Ok(n) => {
+                tracing::info!(
+                    "camera {}: publishing on fovea/{}/… (info, view/*, stats, status)",
+                    cam.name(),
+                    cam.name()
+                );
+                cam.net = Some(n);
+            }
+            Err(e) => tracing::error!(
+                "camera {}: not published over Zenoh: {}",
+                cam.name(),
+                Chain(&e)
+            ),
+        },
+    }
 }
 
 type StartHook = Box<dyn FnMut(&str, &PipelineHandle) + Send>;
@@ -202,6 +261,7 @@ fn same_pipeline(a: &CameraConfig, b: &CameraConfig) -> bool {
 
 fn start_pipeline(
     cam: &CheckedCamera,
+    #[cfg(feature = "zenoh")] net: Option<&crate::net::NetCamera>,
 ) -> Result<(Pipeline, Subscription, Option<SharedRollingState>), PipelineError> {
     let cfg = &cam.config;
     let mut options = OpenOptions {
@@ -248,6 +308,10 @@ fn start_pipeline(
         };
         builder = builder.sink(Box::new(PngSink::new(&snap.dir, snap.every).views(views)));
     }
+    #[cfg(feature = "zenoh")]
+    if let Some(net) = net {
+        builder = builder.sink(Box::new(net.sink()));
+    }
     // Status only: the supervisor follows the camera's state, not its pixels.
     let status = builder.subscribe(Some(&[]), 256);
     let pipeline = builder.start()?;
@@ -272,6 +336,8 @@ impl Daemon {
             last_reload_error: None,
             log_level: None,
             on_start: None,
+            #[cfg(feature = "zenoh")]
+            session: None,
         }
     }
 
@@ -296,6 +362,15 @@ impl Daemon {
     /// Run until `signals.terminate` (or every camera's source has ended), then stop every
     /// camera; reload on `signals.reload`.
     pub fn run(mut self, signals: &Signals) -> Result<(), DaemonError> {
+        #[cfg(feature = "zenoh")]
+        if let Some(net) = &self.config.config.network {
+            let config = net
+                .zenoh_config()
+                .map_err(|e| DaemonError::Network(crate::net::NetError::Session(Chain(&e).to_string())))?;
+            let session = crate::net::open_session(config).map_err(DaemonError::Network)?;
+            tracing::info!("network: Zenoh session {} listening on {}", session.zid(), net.listen.join(", "));
+            self.session = Some(session);
+        }
         let mut next_ping = Instant::now();
         let mut next_stats = Instant::now() + self.config.stats_interval();
         tracing::info!(
@@ -313,8 +388,17 @@ impl Daemon {
             }
             let now = Instant::now();
             let stall = self.config.stall_timeout();
+            #[cfg(feature = "zenoh")]
+            let net = self.session.as_ref().map(|session| NetCtx {
+                session,
+                publish: &self.config.config.publish,
+            });
             for cam in &mut self.cameras {
-                if poll_camera(cam, now, stall) {
+                #[cfg(feature = "zenoh")]
+                let started = poll_camera(cam, now, stall, net.as_ref());
+                #[cfg(not(feature = "zenoh"))]
+                let started = poll_camera(cam, now, stall);
+                if started {
                     if let (Some(f), CamState::Running { pipeline, .. }) =
                         (self.on_start.as_mut(), &cam.state)
                     {
@@ -386,7 +470,7 @@ impl Daemon {
             config::check(&self.config.path, &self.overrides).map_err(|e| Chain(&e).to_string())?;
         // Build every swappable camera's views first: one that fails rejects the whole
         // reload, before anything changes.
-        let mut swaps: Vec<(usize, ViewSet)> = Vec::new();
+        let mut swaps: Vec<(usize, ViewSet, CheckedCamera)> = Vec::new();
         for (i, cam) in self.cameras.iter().enumerate() {
             let Some(next) = new.cameras.iter().find(|c| c.config.name == cam.name()) else {
                 continue;
@@ -416,12 +500,17 @@ impl Daemon {
                         Chain(&e)
                     )
                 })?;
-                swaps.push((i, set));
+                swaps.push((i, set, next.clone()));
             }
         }
         let mut done = Vec::new();
-        for (i, set) in swaps {
+        for (i, set, next) in swaps {
             let cam = &mut self.cameras[i];
+            #[cfg(feature = "zenoh")]
+            if let Some(net) = &cam.net {
+                net.pending(&next.calibration, &next.views);
+            }
+            let _ = &next;
             if let CamState::Running { pipeline, .. } = &cam.state {
                 match pipeline.handle().install(set) {
                     Ok(change) => done.push(format!("{}: views swapped ({change:?})", cam.name())),
@@ -471,6 +560,16 @@ impl Daemon {
                 .unwrap_or(usize::MAX)
         });
         self.cameras = kept;
+        #[cfg(feature = "zenoh")]
+        if new.config.network != self.config.config.network
+            || new.config.publish != self.config.config.publish
+        {
+            tracing::warn!(
+                "the network and publish sections changed: they take effect at the daemon's \
+                 next start"
+            );
+            done.push("network unchanged until restart".into());
+        }
         if new.config.log_level != self.config.config.log_level {
             if let Some(f) = &self.log_level {
                 f(new.log_level());
@@ -560,12 +659,23 @@ fn stop_camera(cam: &mut Camera) {
 
 /// Follow one camera: start it when due, read its status events, note its progress.
 /// Whether its pipeline started now.
-fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) -> bool {
+fn poll_camera(
+    cam: &mut Camera,
+    now: Instant,
+    stall: Duration,
+    #[cfg(feature = "zenoh")] net: Option<&NetCtx<'_>>,
+) -> bool {
     if let CamState::Waiting { until, backoff } = cam.state {
         if now < until {
             return false;
         }
-        match start_pipeline(&cam.checked) {
+        #[cfg(feature = "zenoh")]
+        prepare_net(cam, net);
+        #[cfg(feature = "zenoh")]
+        let started = start_pipeline(&cam.checked, cam.net.as_ref());
+        #[cfg(not(feature = "zenoh"))]
+        let started = start_pipeline(&cam.checked);
+        match started {
             Ok((pipeline, status, recording)) => {
                 tracing::info!(
                     "camera {}: {}: {} ({})",
@@ -678,6 +788,14 @@ fn poll_camera(cam: &mut Camera, now: Instant, stall: Duration) -> bool {
         );
         cam.stalled = true;
     }
+    #[cfg(feature = "zenoh")]
+    if let (Some(n), Some(ctx)) = (&cam.net, net) {
+        let every = Duration::from_secs_f64(ctx.publish.stats_interval_s);
+        if cam.stats_published_at.is_none_or(|t| now.duration_since(t) >= every) {
+            cam.stats_published_at = Some(now);
+            n.publish_stats(&stats);
+        }
+    }
     cam.last_stats = Some(stats);
     if restart {
         stop_camera(cam);
@@ -743,9 +861,17 @@ fn camera_status(cam: &Camera) -> String {
                 format!("reconnecting ({reason})")
             } else if let Some(s) = &cam.last_stats {
                 let ms = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.1}"));
+                let network = s
+                    .sinks
+                    .iter()
+                    .find(|k| k.name == "zenoh")
+                    .map(|k| {
+                        format!(", network {} sent, {} dropped", k.consumed, k.dropped)
+                    })
+                    .unwrap_or_default();
                 format!(
                     "{:.1} fps, latency p50 {} p99 {} ms, dropped {} (queue {}, source {}, \
-                     decode {}), {} frames{}",
+                     decode {}), {} frames{network}{}",
                     s.fps_out,
                     ms(s.latency_ms_p50),
                     ms(s.latency_ms_p99),

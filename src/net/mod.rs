@@ -5,8 +5,16 @@
 //!
 //! - [`config`]: [`config::NetConfig`], the daemon's `network` section, and the Zenoh
 //!   configuration made from it.
+//! - [`header`]: the versioned little-endian header in front of each view's pixels.
+//! - [`sink`]: [`NetCamera`] (a camera's `info` queryable and statistics) and
+//!   [`ZenohSink`], the pipeline sink that publishes views, status and attention.
 //! - [`ros`]: the CDR encoding of `sensor_msgs/msg/Image` and rmw_zenoh's key expressions
 //!   and liveliness tokens.
 
 pub mod config;
+pub mod header;
 pub mod ros;
+pub mod sink;
+
+pub use header::{Clock, HeaderError, ViewHeader};
+pub use sink::{open_session, NetCamera, NetError, PublishOptions, ZenohSink};

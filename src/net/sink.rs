@@ -1,0 +1,709 @@
+//! The Zenoh side of one camera: [`NetCamera`] (its `info` queryable, its statistics, the
+//! state both share with its sinks) and [`ZenohSink`], the pipeline sink that publishes
+//! its views, status and attention output.
+//!
+//! Keys, for camera `C`:
+//!
+//! | key | what | congestion control |
+//! |---|---|---|
+//! | `fovea/C/view/NAME` | [header](super::header) + pixels, every frame | Drop, express |
+//! | `fovea/C/attention` | the attention stage's output (JSON) | Drop, express |
+//! | `fovea/C/stats` | the pipeline's statistics (JSON), periodic | Drop |
+//! | `fovea/C/status` | status changes (JSON) | Block |
+//! | `fovea/C/info` | queryable: stream, calibration, views (JSON) | replies |
+//!
+//! Views, attention and statistics lose samples to a slow subscriber rather than wait
+//! for it (the next one replaces them); status changes are rare, small and not repeated,
+//! so they are the only samples that wait for room (Block). The sink consumes from its
+//! own bounded channel: a stalled network fills that channel, whose oldest items are then
+//! dropped and counted in the sink's [`SinkStats`](crate::pipeline::SinkStats); capture
+//! never waits.
+
+use super::header::{fnv1a64, fourcc_str, Clock, ViewHeader, HEADER_LEN};
+use crate::calib::Calibration;
+use crate::pipeline::{
+    AttentionOutput, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status, ViewFilter,
+    ViewFrame,
+};
+use crate::source::{SourceSpec, StreamInfo};
+use crate::view::{ViewConfig, ViewSpec};
+use serde::Deserialize;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use zenoh::bytes::{Encoding, ZBytes};
+use zenoh::pubsub::Publisher;
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::query::Queryable;
+use zenoh::shm::{GarbageCollect, PosixShmProviderBackend, ShmProvider, ShmProviderBuilder};
+use zenoh::{Session, Wait};
+
+/// Samples at least this large go through shared memory when it is on.
+pub const SHM_MIN_BYTES: usize = 16 * 1024;
+
+/// What a camera publishes (the daemon's `publish` section, one for every camera).
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PublishOptions {
+    /// Only these views; `None`: every view.
+    pub views: Option<Vec<String>>,
+    /// Items the sink's channel holds before its oldest is dropped (1..=64).
+    pub depth: usize,
+    /// Also the attention stage's output, when the camera runs it.
+    pub attention: bool,
+    /// Shared memory for samples of at least 16 KiB, in a pool of this many MiB per
+    /// camera (0: off, every sample is copied into the transport).
+    pub shared_memory_mb: u32,
+    /// Seconds between two `stats` samples (0.1..=3600).
+    pub stats_interval_s: f64,
+}
+
+impl Default for PublishOptions {
+    fn default() -> Self {
+        PublishOptions {
+            views: None,
+            depth: 4,
+            attention: true,
+            shared_memory_mb: 32,
+            stats_interval_s: 1.0,
+        }
+    }
+}
+
+impl PublishOptions {
+    /// What is wrong with these options, as (field, problem).
+    pub fn problem(&self) -> Option<(&'static str, String)> {
+        if !(1..=64).contains(&self.depth) {
+            return Some(("depth", format!("{} is out of range: expected 1 to 64", self.depth)));
+        }
+        if self.shared_memory_mb > 4096 {
+            return Some((
+                "shared_memory_mb",
+                format!("{} is out of range: expected 0 to 4096", self.shared_memory_mb),
+            ));
+        }
+        let s = self.stats_interval_s;
+        if !(s.is_finite() && (0.1..=3600.0).contains(&s)) {
+            return Some((
+                "stats_interval_s",
+                format!("{s} is out of range: expected 0.1 to 3600 seconds"),
+            ));
+        }
+        None
+    }
+}
+
+/// Why a camera's publishing could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum NetError {
+    /// The Zenoh session did not open.
+    #[error("cannot open the Zenoh session: {0}")]
+    Session(String),
+    /// A key could not be declared.
+    #[error("cannot declare {what} on '{key}': {message}")]
+    Declare {
+        /// Publisher, queryable.
+        what: &'static str,
+        /// The key expression.
+        key: String,
+        /// Zenoh's message.
+        message: String,
+    },
+    /// The shared-memory pool could not be made.
+    #[error("cannot make the {mb} MiB shared-memory pool: {message}")]
+    Shm {
+        /// Its size.
+        mb: u32,
+        /// Zenoh's message.
+        message: String,
+    },
+}
+
+/// The longest a view waits for room in a peer's queue before it is dropped, µs.
+///
+/// Zenoh waits 1 ms for a message that fits one batch but 50 ms for one cut into
+/// fragments (every view above 64 KiB): with a peer that does not read, each such view
+/// would hold the sink 50 ms and so starve every other subscriber. 1 ms for both.
+pub const DROP_WAIT_US: u32 = 1000;
+
+/// Open the daemon's Zenoh session (synchronously) from `config` (made by
+/// [`NetConfig::zenoh_config`](super::config::NetConfig::zenoh_config), whose security
+/// settings it keeps), with the drop deadline of fragmented views set to
+/// [`DROP_WAIT_US`].
+pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
+    config
+        .insert_json5(
+            "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
+            &DROP_WAIT_US.to_string(),
+        )
+        .map_err(|e| NetError::Session(format!("max_wait_before_drop_fragments: {e}")))?;
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| NetError::Session(e.to_string()))
+}
+
+/// The clock a source's timestamps are on.
+pub fn clock_of(source: &SourceSpec) -> Clock {
+    match source {
+        SourceSpec::V4l2(_) => Clock::Monotonic,
+        SourceSpec::Replay(_) => Clock::Recording,
+        SourceSpec::Sim(_) | SourceSpec::Pattern(_) => Clock::Synthetic,
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn unix_now_ns() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// A view's parameters' hash: [`fnv1a64`] of their JSON (as `info` lists them).
+pub fn view_hash(spec: &ViewSpec) -> u64 {
+    serde_json::to_vec(spec).map_or(0, |b| fnv1a64(&b))
+}
+
+/// A calibration's identity: its RON text and that text's [`fnv1a64`].
+fn calibration_identity(calibration: &Calibration) -> (String, u64) {
+    let ron = calibration.to_ron();
+    let hash = fnv1a64(ron.as_bytes());
+    (ron, hash)
+}
+
+/// A view as last published.
+#[derive(Debug, Clone)]
+struct SeenView {
+    width: u32,
+    height: u32,
+    stride: u32,
+    format: &'static str,
+    last_sequence: u64,
+}
+
+#[derive(Debug, Clone)]
+struct Configured {
+    calibration_ron: String,
+    calibration_hash: u64,
+    views: Vec<ViewSpec>,
+}
+
+impl Configured {
+    fn new(calibration: &Calibration, views: &ViewConfig) -> Configured {
+        let (calibration_ron, calibration_hash) = calibration_identity(calibration);
+        Configured {
+            calibration_ron,
+            calibration_hash,
+            views: views.views.clone(),
+        }
+    }
+}
+
+/// What the `info` queryable answers and the sinks stamp: shared by a camera's
+/// [`NetCamera`] and its sinks.
+#[derive(Debug)]
+struct CameraState {
+    camera: String,
+    clock: Clock,
+    current: Configured,
+    /// A view set being swapped in; current from the sink's next `ViewsChanged`.
+    pending: Option<Configured>,
+    stream: Option<StreamInfo>,
+    seen: BTreeMap<String, SeenView>,
+}
+
+impl CameraState {
+    fn info(&self) -> serde_json::Value {
+        let c = &self.current;
+        let views: Vec<serde_json::Value> = c
+            .views
+            .iter()
+            .map(|spec| {
+                let name = spec.name();
+                let seen = self.seen.get(name);
+                serde_json::json!({
+                    "name": name,
+                    "key": format!("fovea/{}/view/{name}", self.camera),
+                    "spec": spec,
+                    "params_hash": format!("{:016x}", view_hash(spec)),
+                    "width": seen.map(|s| s.width),
+                    "height": seen.map(|s| s.height),
+                    "stride": seen.map(|s| s.stride),
+                    "format": seen.map(|s| s.format),
+                    "last_sequence": seen.map(|s| s.last_sequence),
+                })
+            })
+            .collect();
+        serde_json::json!({
+            "camera": self.camera,
+            "header_version": super::header::VERSION,
+            "header_len": HEADER_LEN,
+            "clock": self.clock,
+            "keys": {
+                "views": format!("fovea/{}/view/*", self.camera),
+                "stats": format!("fovea/{}/stats", self.camera),
+                "status": format!("fovea/{}/status", self.camera),
+                "attention": format!("fovea/{}/attention", self.camera),
+            },
+            "stream": self.stream,
+            "calibration": {
+                "hash": format!("{:016x}", c.calibration_hash),
+                "ron": c.calibration_ron,
+            },
+            "views": views,
+        })
+    }
+}
+
+type Shared = Arc<Mutex<CameraState>>;
+
+/// One camera's publishing: the `info` queryable and the statistics publisher, which
+/// outlive the camera's pipeline restarts, and the [`ZenohSink`] each pipeline start gets
+/// from [`NetCamera::sink`].
+pub struct NetCamera {
+    session: Session,
+    camera: String,
+    options: PublishOptions,
+    state: Shared,
+    shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
+    stats: Publisher<'static>,
+    _info: Queryable<()>,
+}
+
+fn declare_publisher(
+    session: &Session,
+    key: String,
+    congestion: CongestionControl,
+    express: bool,
+    encoding: Encoding,
+) -> Result<Publisher<'static>, NetError> {
+    session
+        .declare_publisher(key.clone())
+        .congestion_control(congestion)
+        .express(express)
+        .priority(if congestion == CongestionControl::Block {
+            Priority::InteractiveHigh
+        } else {
+            Priority::Data
+        })
+        .encoding(encoding)
+        .wait()
+        .map_err(|e| NetError::Declare {
+            what: "a publisher",
+            key,
+            message: e.to_string(),
+        })
+}
+
+impl NetCamera {
+    /// Declare camera `camera`'s `info` queryable and `stats` publisher on `session`, and
+    /// its shared-memory pool when `options` asks for one.
+    pub fn declare(
+        session: &Session,
+        camera: &str,
+        calibration: &Calibration,
+        views: &ViewConfig,
+        clock: Clock,
+        options: PublishOptions,
+    ) -> Result<NetCamera, NetError> {
+        let state = Arc::new(Mutex::new(CameraState {
+            camera: camera.to_string(),
+            clock,
+            current: Configured::new(calibration, views),
+            pending: None,
+            stream: None,
+            seen: BTreeMap::new(),
+        }));
+        let key = format!("fovea/{camera}/info");
+        let shared = state.clone();
+        let info = session
+            .declare_queryable(key.clone())
+            .callback(move |query| {
+                let body = lock(&shared).info().to_string();
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), body)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .wait()
+                {
+                    tracing::debug!("info reply: {e}");
+                }
+            })
+            .wait()
+            .map_err(|e| NetError::Declare {
+                what: "the info queryable",
+                key,
+                message: e.to_string(),
+            })?;
+        let stats = declare_publisher(
+            session,
+            format!("fovea/{camera}/stats"),
+            CongestionControl::Drop,
+            false,
+            Encoding::APPLICATION_JSON,
+        )?;
+        let shm = match options.shared_memory_mb {
+            0 => None,
+            mb => Some(Arc::new(
+                ShmProviderBuilder::default_backend(mb as usize * (1 << 20))
+                    .wait()
+                    .map_err(|e| NetError::Shm {
+                        mb,
+                        message: e.to_string(),
+                    })?,
+            )),
+        };
+        Ok(NetCamera {
+            session: session.clone(),
+            camera: camera.to_string(),
+            options,
+            state,
+            shm,
+            stats,
+            _info: info,
+        })
+    }
+
+    /// A sink for the camera's next pipeline.
+    pub fn sink(&self) -> ZenohSink {
+        ZenohSink {
+            session: self.session.clone(),
+            camera: self.camera.clone(),
+            options: self.options.clone(),
+            state: self.state.clone(),
+            shm: self.shm.clone(),
+            views: HashMap::new(),
+            status: None,
+            attention: None,
+            calibration_hash: lock(&self.state).current.calibration_hash,
+            counts: Counts::default(),
+        }
+    }
+
+    /// A new calibration and view set for a restarted pipeline (in place at once).
+    pub fn configure(&self, calibration: &Calibration, views: &ViewConfig) {
+        let mut s = lock(&self.state);
+        s.current = Configured::new(calibration, views);
+        s.pending = None;
+        s.seen.clear();
+    }
+
+    /// A calibration and view set about to be swapped into the running pipeline: in place
+    /// from the sink's `ViewsChanged` on, so frames keep the identity they were made with.
+    pub fn pending(&self, calibration: &Calibration, views: &ViewConfig) {
+        lock(&self.state).pending = Some(Configured::new(calibration, views));
+    }
+
+    /// The source's clock changed (a restart with another source).
+    pub fn set_clock(&self, clock: Clock) {
+        lock(&self.state).clock = clock;
+    }
+
+    /// Publish the camera's statistics on `fovea/<camera>/stats`.
+    pub fn publish_stats(&self, stats: &Stats) {
+        let body = serde_json::json!({ "camera": self.camera, "stats": stats });
+        if let Err(e) = self.stats.put(body.to_string()).wait() {
+            tracing::debug!("camera {}: stats not published: {e}", self.camera);
+        }
+    }
+
+    /// What the `info` queryable answers now (JSON).
+    pub fn info(&self) -> serde_json::Value {
+        lock(&self.state).info()
+    }
+
+    /// Its publishing options.
+    pub fn options(&self) -> &PublishOptions {
+        &self.options
+    }
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Counts {
+    views: u64,
+    via_shm: u64,
+    shm_fallbacks: u64,
+    put_errors: u64,
+    status: u64,
+    attention: u64,
+}
+
+struct ViewPub {
+    publisher: Publisher<'static>,
+    spec: Arc<ViewSpec>,
+    hash: u64,
+}
+
+/// Publishes a camera's views, status and attention output (see the module docs). Made
+/// by [`NetCamera::sink`]; one per pipeline.
+pub struct ZenohSink {
+    session: Session,
+    camera: String,
+    options: PublishOptions,
+    state: Shared,
+    shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
+    views: HashMap<Arc<str>, ViewPub>,
+    status: Option<Publisher<'static>>,
+    attention: Option<Publisher<'static>>,
+    calibration_hash: u64,
+    counts: Counts,
+}
+
+/// A status change as JSON (`{"status": "streaming", …}`).
+pub fn status_json(status: &Status) -> serde_json::Value {
+    use serde_json::json;
+    match status {
+        Status::Streaming(info) => json!({"status": "streaming", "stream": info}),
+        Status::Disconnected { reason } => json!({"status": "disconnected", "reason": reason}),
+        Status::Reconnected(info) => json!({"status": "reconnected", "stream": info}),
+        Status::EndOfStream => json!({"status": "end_of_stream"}),
+        Status::ViewsFailed { reason } => json!({"status": "views_failed", "reason": reason}),
+        Status::ViewsChanged(c) => json!({
+            "status": "views_changed", "added": c.added, "removed": c.removed, "kept": c.kept
+        }),
+        Status::ViewsMissing { views } => json!({"status": "views_missing", "views": views}),
+        Status::SinkFailed { sink, reason } => {
+            json!({"status": "sink_failed", "sink": sink, "reason": reason})
+        }
+        Status::ThreadPanicked { thread, message } => {
+            json!({"status": "thread_panicked", "thread": thread, "message": message})
+        }
+        Status::Stopped => json!({"status": "stopped"}),
+    }
+}
+
+impl ZenohSink {
+    fn put_error(&mut self, key: &str, e: &dyn std::fmt::Display) {
+        self.counts.put_errors += 1;
+        if self.counts.put_errors == 1 {
+            tracing::warn!("camera {}: cannot publish on {key}: {e}", self.camera);
+        } else {
+            tracing::debug!("camera {}: cannot publish on {key}: {e}", self.camera);
+        }
+    }
+
+    fn view(&mut self, frame: &ViewFrame) -> Result<(), SinkError> {
+        if !self.views.contains_key(&frame.view) {
+            let key = format!("fovea/{}/view/{}", self.camera, frame.view);
+            let publisher = declare_publisher(
+                &self.session,
+                key,
+                CongestionControl::Drop,
+                true,
+                Encoding::APPLICATION_OCTET_STREAM,
+            )
+            .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
+            self.views.insert(
+                frame.view.clone(),
+                ViewPub {
+                    publisher,
+                    hash: view_hash(&frame.spec),
+                    spec: frame.spec.clone(),
+                },
+            );
+        }
+        let Some(vp) = self.views.get_mut(&frame.view) else {
+            return Ok(());
+        };
+        if !Arc::ptr_eq(&vp.spec, &frame.spec) {
+            vp.hash = view_hash(&frame.spec);
+            vp.spec = frame.spec.clone();
+        }
+        let img = &frame.image;
+        let stride = img.width * img.kind.channels();
+        let Some(pixels) = img.data.get(..stride * img.height) else {
+            return Err(SinkError::Other(format!(
+                "view {}: {} bytes for {}×{}",
+                frame.view,
+                img.data.len(),
+                img.width,
+                img.height
+            )));
+        };
+        let header = ViewHeader {
+            sequence: frame.sequence,
+            timestamp_ns: frame.timestamp_ns,
+            clock: lock(&self.state).clock,
+            kind: img.kind,
+            arrival_unix_ns: frame.arrival_unix_ns,
+            published_unix_ns: frame.published_unix_ns,
+            sent_unix_ns: unix_now_ns(),
+            width: img.width as u32,
+            height: img.height as u32,
+            stride: stride as u32,
+            view_hash: vp.hash,
+            calibration_hash: self.calibration_hash,
+        };
+        {
+            let mut s = lock(&self.state);
+            s.seen.insert(
+                frame.view.to_string(),
+                SeenView {
+                    width: header.width,
+                    height: header.height,
+                    stride: header.stride,
+                    format: fourcc_str(img.kind),
+                    last_sequence: frame.sequence,
+                },
+            );
+        }
+        let total = HEADER_LEN + pixels.len();
+        let mut payload: Option<ZBytes> = None;
+        if let Some(shm) = self.shm.as_ref().filter(|_| total >= SHM_MIN_BYTES) {
+            match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
+                Ok(mut buf) if buf.len() == total => {
+                    let (head, rest) = buf.split_at_mut(HEADER_LEN);
+                    header.write(head);
+                    rest.copy_from_slice(pixels);
+                    payload = Some(ZBytes::from(buf));
+                    self.counts.via_shm += 1;
+                }
+                Ok(_) => self.counts.shm_fallbacks += 1,
+                Err(e) => {
+                    self.counts.shm_fallbacks += 1;
+                    if self.counts.shm_fallbacks == 1 {
+                        tracing::warn!(
+                            "camera {}: shared memory full ({e:?}); copying this view",
+                            self.camera
+                        );
+                    }
+                }
+            }
+        }
+        let payload = payload.unwrap_or_else(|| {
+            let mut v = Vec::with_capacity(total);
+            v.extend_from_slice(&header.to_bytes());
+            v.extend_from_slice(pixels);
+            ZBytes::from(v)
+        });
+        // ROS 2 call site (issue 13, netsec's `ros::RosPublisher::put(&self, view)`): when
+        // `NetConfig.ros` is Some, the daemon's RosPublisher for this view goes here once
+        // it is in main.
+        match vp.publisher.put(payload).wait() {
+            Ok(()) => self.counts.views += 1,
+            Err(e) => {
+                let key = vp.publisher.key_expr().to_string();
+                self.put_error(&key, &e);
+            }
+        }
+        Ok(())
+    }
+
+    fn status(&mut self, status: &Status) {
+        if let Status::ViewsChanged(_) = status {
+            let mut s = lock(&self.state);
+            if let Some(next) = s.pending.take() {
+                self.calibration_hash = next.calibration_hash;
+                s.current = next;
+            }
+            s.seen.clear();
+        }
+        if let Status::Streaming(info) | Status::Reconnected(info) = status {
+            lock(&self.state).stream = Some(info.clone());
+        }
+        let Some(p) = &self.status else { return };
+        let body = status_json(status).to_string();
+        match p.put(body).wait() {
+            Ok(()) => self.counts.status += 1,
+            Err(e) => {
+                let key = p.key_expr().to_string();
+                self.put_error(&key, &e);
+            }
+        }
+    }
+
+    fn attention(&mut self, out: &AttentionOutput) {
+        let Some(p) = &self.attention else { return };
+        let body = match serde_json::to_vec(out) {
+            Ok(b) => b,
+            Err(e) => return tracing::debug!("attention output not encoded: {e}"),
+        };
+        match p.put(body).wait() {
+            Ok(()) => self.counts.attention += 1,
+            Err(e) => {
+                let key = p.key_expr().to_string();
+                self.put_error(&key, &e);
+            }
+        }
+    }
+}
+
+impl Sink for ZenohSink {
+    fn name(&self) -> &str {
+        "zenoh"
+    }
+
+    fn wants(&self) -> SinkInput {
+        let views = match &self.options.views {
+            Some(names) => ViewFilter::Only(names.clone()),
+            None => ViewFilter::All,
+        };
+        let input = SinkInput::views(views, self.options.depth.max(1));
+        if self.options.attention {
+            input.with_attention()
+        } else {
+            input
+        }
+    }
+
+    fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
+        let declare = |key: String, cc, express| {
+            declare_publisher(
+                &self.session,
+                key,
+                cc,
+                express,
+                Encoding::APPLICATION_JSON,
+            )
+            .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))
+        };
+        self.status = Some(declare(
+            format!("fovea/{}/status", self.camera),
+            CongestionControl::Block,
+            false,
+        )?);
+        if self.options.attention {
+            self.attention = Some(declare(
+                format!("fovea/{}/attention", self.camera),
+                CongestionControl::Drop,
+                true,
+            )?);
+        }
+        lock(&self.state).stream = Some(stream.clone());
+        Ok(())
+    }
+
+    fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
+        match item {
+            SinkItem::View(frame) => self.view(&frame),
+            SinkItem::Status(s) => {
+                self.status(&s);
+                Ok(())
+            }
+            SinkItem::Attention(out) => {
+                self.attention(&out);
+                Ok(())
+            }
+            SinkItem::Frame(_) => Ok(()),
+        }
+    }
+
+    fn finish(&mut self) -> Result<SinkReport, SinkError> {
+        let c = self.counts;
+        self.views.clear();
+        Ok(SinkReport {
+            kept: c.views,
+            summary: format!(
+                "zenoh: {} views published on fovea/{}/view/* ({} through shared memory, {} \
+                 copied for want of it), {} status and {} attention samples, {} put errors",
+                c.views,
+                self.camera,
+                c.via_shm,
+                c.shm_fallbacks,
+                c.status,
+                c.attention,
+                c.put_errors
+            ),
+        })
+    }
+}

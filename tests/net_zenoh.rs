@@ -1,0 +1,352 @@
+//! The Zenoh sink in process, on 127.0.0.1 only: a late joiner gets the next frame and the
+//! `info` reply that describes it; a subscriber that never reads loses samples on its side
+//! and never stalls the pipeline; the sink's figures account for every view it was
+//! offered; shared memory carries large samples between two sessions of one host.
+//!
+//! Every wait is bounded.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+#![cfg(feature = "zenoh")]
+
+mod common;
+use common::*;
+
+use fovea::calib::Calibration;
+use fovea::frame::{Frame, FramePool};
+use fovea::net::config::NetConfig;
+use fovea::net::{open_session, Clock, NetCamera, PublishOptions, ViewHeader};
+use fovea::pipeline::{Pipeline, Stats};
+use fovea::source::pattern::{PatternSource, PatternSpec};
+use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
+use fovea::view::ViewConfig;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+const WAIT: Duration = Duration::from_secs(30);
+
+fn calibration() -> Calibration {
+    Calibration::load(&repo("calib/example-waf.ron")).unwrap()
+}
+
+fn views() -> ViewConfig {
+    ron::from_str(
+        "ViewConfig(views: [(kind: Fovea(size: Some(64))), \
+         (adwaf: (rmax_px: 48.0), kind: Whole())])",
+    )
+    .unwrap()
+}
+
+/// A test pattern at most every `every` (a camera's pace, not the CPU's).
+struct Paced {
+    inner: PatternSource,
+    every: Duration,
+    last: Option<Instant>,
+}
+
+impl FrameSource for Paced {
+    fn stream(&self) -> &StreamInfo {
+        self.inner.stream()
+    }
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.inner.start()
+    }
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.inner.stop()
+    }
+    fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
+        if let Some(t) = self.last {
+            if let Some(left) = self.every.checked_sub(t.elapsed()) {
+                std::thread::sleep(left);
+            }
+        }
+        self.last = Some(Instant::now());
+        self.inner.next_frame(pool, timeout)
+    }
+    fn stats(&self) -> SourceStats {
+        self.inner.stats()
+    }
+}
+
+fn pattern(spec: &str, every: Duration) -> Box<dyn FrameSource> {
+    let spec: PatternSpec = spec.parse().unwrap();
+    Box::new(Paced {
+        inner: PatternSource::new(spec).unwrap(),
+        every,
+        last: None,
+    })
+}
+
+/// The daemon side: a session listening on a free loopback port, and its endpoint.
+fn publisher_session(shm: bool) -> (zenoh::Session, String) {
+    let net = NetConfig {
+        listen: vec!["tcp/127.0.0.1:0".into()],
+        ..NetConfig::default()
+    };
+    let mut config = net.zenoh_config().unwrap();
+    if !shm {
+        config
+            .insert_json5("transport/shared_memory/enabled", "false")
+            .unwrap();
+    }
+    let session = open_session(config).unwrap();
+    let endpoint = session
+        .info()
+        .locators()
+        .wait()
+        .into_iter()
+        .map(|l| l.to_string())
+        .find(|l| l.starts_with("tcp/127.0.0.1:"))
+        .expect("a loopback locator");
+    (session, endpoint)
+}
+
+/// A subscriber's session connected to `endpoint`.
+fn client(endpoint: &str, shm: bool) -> zenoh::Session {
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    config
+        .insert_json5(
+            "transport/shared_memory/enabled",
+            if shm { "true" } else { "false" },
+        )
+        .unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+fn start(net: &NetCamera, views: ViewConfig, spec: &str, every: Duration) -> Pipeline {
+    let spec = spec.to_string();
+    Pipeline::builder()
+        .source_factory("pattern", Box::new(move || Ok(pattern(&spec, every))))
+        .calibration(calibration())
+        .views(views)
+        .sink(Box::new(net.sink()))
+        .start()
+        .unwrap()
+}
+
+fn wait_frames(p: &Pipeline, n: u64) -> Stats {
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let s = p.stats();
+        if s.frames_out >= n {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "no {n} frames: {}", s.line());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn info(session: &zenoh::Session, camera: &str) -> serde_json::Value {
+    let replies = session
+        .get(format!("fovea/{camera}/info"))
+        .timeout(Duration::from_secs(5))
+        .wait()
+        .unwrap();
+    let reply = replies.recv().expect("an info reply");
+    let sample = reply.result().expect("an info sample");
+    serde_json::from_slice(&sample.payload().to_bytes()).unwrap()
+}
+
+fn options(shm_mb: u32) -> PublishOptions {
+    PublishOptions {
+        shared_memory_mb: shm_mb,
+        ..PublishOptions::default()
+    }
+}
+
+#[test]
+fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
+    let (session, endpoint) = publisher_session(false);
+    let calib = calibration();
+    let net = NetCamera::declare(&session, "cam", &calib, &views(), Clock::Synthetic, options(0))
+        .unwrap();
+    let pipeline = start(&net, views(), "GREY:320x240@100", Duration::from_millis(10));
+    let before = wait_frames(&pipeline, 5);
+
+    let late = client(&endpoint, false);
+    let info = info(&late, "cam");
+    assert_eq!(info["header_version"], 1);
+    assert_eq!(info["header_len"], 96);
+    assert_eq!(info["clock"], "synthetic");
+    assert_eq!(info["stream"]["format"]["width"], 320);
+    let names: Vec<&str> = info["views"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v["name"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["fovea", "whole"]);
+    assert_eq!(info["views"][0]["width"], 64);
+    assert_eq!(info["views"][0]["format"], "GREY");
+    assert!(info["calibration"]["ron"]
+        .as_str()
+        .unwrap()
+        .contains("Calibration("));
+
+    let sub = late.declare_subscriber("fovea/cam/view/fovea").wait().unwrap();
+    let sample = sub
+        .recv_timeout(WAIT)
+        .unwrap()
+        .expect("a view within the wait");
+    let bytes = sample.payload().to_bytes();
+    let (h, pixels) = ViewHeader::read(&bytes).unwrap();
+    assert!(
+        h.sequence + 1 >= before.frames_out,
+        "a frame published after joining (#{}), not an old one ({} were out before)",
+        h.sequence,
+        before.frames_out
+    );
+    assert_eq!((h.width, h.height, h.stride), (64, 64, 64));
+    assert_eq!(pixels.len(), 64 * 64);
+    assert_eq!(h.clock, Clock::Synthetic);
+    assert_eq!(
+        format!("{:016x}", h.view_hash),
+        info["views"][0]["params_hash"].as_str().unwrap()
+    );
+    assert_eq!(
+        format!("{:016x}", h.calibration_hash),
+        info["calibration"]["hash"].as_str().unwrap()
+    );
+    assert!(h.published_unix_ns <= h.sent_unix_ns);
+    let stats = pipeline.stop();
+    stats.result().unwrap();
+    let sink = stats.sinks.iter().find(|s| s.name == "zenoh").unwrap();
+    assert!(sink.consumed > 0);
+    assert!(sink.report.as_ref().unwrap().summary.contains("views published"));
+}
+
+#[test]
+fn a_subscriber_that_never_reads_loses_samples_and_never_stalls_the_pipeline() {
+    let (session, endpoint) = publisher_session(false);
+    let net = NetCamera::declare(
+        &session,
+        "cam",
+        &calibration(),
+        &views(),
+        Clock::Synthetic,
+        options(0),
+    )
+    .unwrap();
+    // A subscriber whose callback blocks at its first sample until the test ends: the
+    // session's reading stops, the TCP window fills, the publisher's queue fills.
+    let stuck = client(&endpoint, false);
+    let (release_tx, release_rx) = crossbeam_channel::bounded::<()>(1);
+    let received = Arc::new(AtomicU64::new(0));
+    let r = received.clone();
+    let _sub = stuck
+        .declare_subscriber("fovea/cam/view/*")
+        .callback(move |_| {
+            r.fetch_add(1, Ordering::Relaxed);
+            let _ = release_rx.recv_timeout(WAIT);
+        })
+        .wait()
+        .unwrap();
+    // And one that reads everything it gets.
+    let healthy = client(&endpoint, false);
+    let read = Arc::new(AtomicU64::new(0));
+    let h = read.clone();
+    let _reader = healthy
+        .declare_subscriber("fovea/cam/view/*")
+        .callback(move |_| {
+            h.fetch_add(1, Ordering::Relaxed);
+        })
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    // Large views at 200 frames/s: far more than a reader that never reads takes.
+    let big: ViewConfig =
+        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
+    let pipeline = start(&net, big, "GREY:640x480@200", Duration::from_millis(5));
+    std::thread::sleep(Duration::from_secs(3));
+    let mid = pipeline.stats();
+    std::thread::sleep(Duration::from_secs(1));
+    let stats = pipeline.stats();
+    let _ = release_tx.send(());
+    let stats_end = pipeline.stop();
+    stats_end.result().unwrap();
+    let sink = stats_end.sinks.iter().find(|s| s.name == "zenoh").unwrap();
+    // Frames kept flowing through the pipeline and the sink while the reader was stuck.
+    assert!(
+        stats.frames_out > mid.frames_out + 20,
+        "the pipeline went on: {} then {}",
+        mid.frames_out,
+        stats.frames_out
+    );
+    assert!(stats.frames_out > 100, "{}", stats.line());
+    assert!(
+        sink.consumed > 200,
+        "the sink kept sending: {} consumed",
+        sink.consumed
+    );
+    let read = read.load(Ordering::Relaxed);
+    assert!(
+        read * 2 >= sink.consumed && read > 100,
+        "the other subscriber was not held up: it read {read} of {} sent",
+        sink.consumed
+    );
+    assert!(
+        received.load(Ordering::Relaxed) <= 2,
+        "the stuck subscriber read {}",
+        received.load(Ordering::Relaxed)
+    );
+    // Every view offered to the sink is either sent or counted as dropped.
+    assert_eq!(
+        sink.consumed + sink.dropped,
+        stats_end.views_out,
+        "consumed {} + dropped {} = views out {}",
+        sink.consumed,
+        sink.dropped,
+        stats_end.views_out
+    );
+}
+
+#[test]
+fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
+    let (session, endpoint) = publisher_session(true);
+    let big: ViewConfig = ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
+    let net =
+        NetCamera::declare(&session, "cam", &calibration(), &big, Clock::Synthetic, options(8))
+            .unwrap();
+    let reader = client(&endpoint, true);
+    let sub = reader
+        .declare_subscriber("fovea/cam/view/fovea")
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let pipeline = start(&net, big, "GREY:320x240@100", Duration::from_millis(10));
+    let (mut shm, mut got) = (0, 0);
+    let deadline = Instant::now() + WAIT;
+    while shm < 3 && Instant::now() < deadline {
+        if let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(200)) {
+            got += 1;
+            if sample.payload().as_shm().is_some() {
+                shm += 1;
+            }
+            let bytes = sample.payload().to_bytes();
+            let (h, pixels) = ViewHeader::read(&bytes).unwrap();
+            assert_eq!((h.width, h.height, pixels.len()), (256, 256, 65536));
+        }
+    }
+    let stats = pipeline.stop();
+    let summary = stats
+        .sinks
+        .iter()
+        .find(|s| s.name == "zenoh")
+        .and_then(|s| s.report.clone())
+        .unwrap()
+        .summary;
+    assert!(shm >= 3, "{shm} of {got} samples in shared memory; {summary}");
+    assert!(
+        !summary.contains("(0 through shared memory"),
+        "the sink wrote them into its pool: {summary}"
+    );
+}
