@@ -70,7 +70,10 @@ fn wait_exit(child: &mut Child, what: &str) -> std::process::ExitStatus {
         if let Some(status) = child.try_wait().unwrap() {
             return status;
         }
-        assert!(Instant::now() < deadline, "{what} did not end within {WAIT:?}");
+        assert!(
+            Instant::now() < deadline,
+            "{what} did not end within {WAIT:?}"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
 }
@@ -152,7 +155,11 @@ fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
     // The status line counts what the network sink sent and dropped.
     let deadline = Instant::now() + WAIT;
     while !read_log().contains(", network ") {
-        assert!(Instant::now() < deadline, "no network figures:\n{}", read_log());
+        assert!(
+            Instant::now() < deadline,
+            "no network figures:\n{}",
+            read_log()
+        );
         std::thread::sleep(Duration::from_millis(50));
     }
     let _ = daemon.0.kill();
@@ -163,7 +170,10 @@ fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
         .find(|l| l.contains(", network "))
         .unwrap()
         .to_string();
-    assert!(line.contains(" sent, ") && line.contains(" dropped"), "{line}");
+    assert!(
+        line.contains(" sent, ") && line.contains(" dropped"),
+        "{line}"
+    );
 
     // A publishing option out of range is a --check error naming it.
     let bad = d.join("bad.ron");
@@ -174,13 +184,16 @@ fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
             .replace("shared_memory_mb: 0", "shared_memory_mb: 0, depth: 0"),
     )
     .unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_fovea"))
+    let checked = Command::new(env!("CARGO_BIN_EXE_fovea"))
         .args(["daemon", "--check", "--config"])
         .arg(&bad)
         .output()
         .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && err.contains("publish.depth"), "{err}");
+    let err = String::from_utf8_lossy(&checked.stderr);
+    assert!(
+        !checked.status.success() && err.contains("publish.depth"),
+        "{err}"
+    );
 
     let result: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
@@ -245,7 +258,8 @@ fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
         let differ = raw.iter().zip(want.iter()).filter(|(a, b)| a != b).count();
         assert_eq!(raw.len(), want.len(), "{name}");
         assert_eq!(
-            differ, 0,
+            differ,
+            0,
             "{name}: {differ} of {} pixels differ from fovea views' for frame #{sequence}",
             raw.len()
         );

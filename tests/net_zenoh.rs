@@ -167,8 +167,15 @@ fn options(shm_mb: u32) -> PublishOptions {
 fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
     let (session, endpoint) = publisher_session(false);
     let calib = calibration();
-    let net = NetCamera::declare(&session, "cam", &calib, &views(), Clock::Synthetic, options(0))
-        .unwrap();
+    let net = NetCamera::declare(
+        &session,
+        "cam",
+        &calib,
+        &views(),
+        Clock::Synthetic,
+        options(0),
+    )
+    .unwrap();
     let pipeline = start(&net, views(), "GREY:320x240@100", Duration::from_millis(10));
     let before = wait_frames(&pipeline, 5);
 
@@ -192,7 +199,10 @@ fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
         .unwrap()
         .contains("Calibration("));
 
-    let sub = late.declare_subscriber("fovea/cam/view/fovea").wait().unwrap();
+    let sub = late
+        .declare_subscriber("fovea/cam/view/fovea")
+        .wait()
+        .unwrap();
     let sample = sub
         .recv_timeout(WAIT)
         .unwrap()
@@ -221,7 +231,12 @@ fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
     stats.result().unwrap();
     let sink = stats.sinks.iter().find(|s| s.name == "zenoh").unwrap();
     assert!(sink.consumed > 0);
-    assert!(sink.report.as_ref().unwrap().summary.contains("views published"));
+    assert!(sink
+        .report
+        .as_ref()
+        .unwrap()
+        .summary
+        .contains("views published"));
 }
 
 #[test]
@@ -312,10 +327,17 @@ fn a_subscriber_that_never_reads_loses_samples_and_never_stalls_the_pipeline() {
 #[test]
 fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
     let (session, endpoint) = publisher_session(true);
-    let big: ViewConfig = ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
-    let net =
-        NetCamera::declare(&session, "cam", &calibration(), &big, Clock::Synthetic, options(8))
-            .unwrap();
+    let big: ViewConfig =
+        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
+    let net = NetCamera::declare(
+        &session,
+        "cam",
+        &calibration(),
+        &big,
+        Clock::Synthetic,
+        options(8),
+    )
+    .unwrap();
     let reader = client(&endpoint, true);
     let sub = reader
         .declare_subscriber("fovea/cam/view/fovea")
@@ -344,9 +366,51 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
         .and_then(|s| s.report.clone())
         .unwrap()
         .summary;
-    assert!(shm >= 3, "{shm} of {got} samples in shared memory; {summary}");
+    assert!(
+        shm >= 3,
+        "{shm} of {got} samples in shared memory; {summary}"
+    );
     assert!(
         !summary.contains("(0 through shared memory"),
         "the sink wrote them into its pool: {summary}"
     );
+}
+
+#[test]
+fn status_and_statistics_arrive_as_json() {
+    let (session, endpoint) = publisher_session(false);
+    let net = NetCamera::declare(
+        &session,
+        "cam",
+        &calibration(),
+        &views(),
+        Clock::Synthetic,
+        options(0),
+    )
+    .unwrap();
+    let reader = client(&endpoint, false);
+    let status = reader
+        .declare_subscriber("fovea/cam/status")
+        .wait()
+        .unwrap();
+    let stats = reader.declare_subscriber("fovea/cam/stats").wait().unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let pipeline = start(&net, views(), "GREY:320x240@100", Duration::from_millis(10));
+    let first = status.recv_timeout(WAIT).unwrap().expect("a status sample");
+    let first: serde_json::Value = serde_json::from_slice(&first.payload().to_bytes()).unwrap();
+    assert_eq!(first["status"], "streaming", "{first}");
+    assert_eq!(first["stream"]["format"]["width"], 320);
+    let now = wait_frames(&pipeline, 3);
+    net.publish_stats(&now);
+    let sample = stats.recv_timeout(WAIT).unwrap().expect("a stats sample");
+    let body: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(body["camera"], "cam");
+    assert!(body["stats"]["frames_out"].as_u64().unwrap() >= 3, "{body}");
+    assert!(body["stats"]["sinks"][0]["name"] == "zenoh", "{body}");
+    drop(pipeline);
+    let stopped = (0..10)
+        .filter_map(|_| status.recv_timeout(Duration::from_secs(3)).ok().flatten())
+        .map(|s| serde_json::from_slice::<serde_json::Value>(&s.payload().to_bytes()).unwrap())
+        .any(|v| v["status"] == "stopped");
+    assert!(stopped, "a 'stopped' status at the end");
 }

@@ -134,7 +134,9 @@ struct Seen {
 
 fn record(seen: &Mutex<Seen>, view: &str, published_unix_ns: u64) {
     let ms = unix_now_ns().saturating_sub(published_unix_ns) as f64 / 1e6;
-    let mut s = seen.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let mut s = seen
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     s.received += 1;
     s.all_ms.push(ms);
     if view == "whole" {
@@ -291,7 +293,11 @@ fn one_run(
     for s in sessions {
         let _ = s.close().wait();
     }
-    let mut s = std::mem::take(&mut *seen.lock().unwrap_or_else(std::sync::PoisonError::into_inner));
+    let mut s = std::mem::take(
+        &mut *seen
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner),
+    );
     s.all_ms.sort_by(f64::total_cmp);
     s.whole_ms.sort_by(f64::total_cmp);
     let expected = stats.views_out * args.subscribers as u64;

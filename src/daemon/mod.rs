@@ -364,11 +364,15 @@ impl Daemon {
     pub fn run(mut self, signals: &Signals) -> Result<(), DaemonError> {
         #[cfg(feature = "zenoh")]
         if let Some(net) = &self.config.config.network {
-            let config = net
-                .zenoh_config()
-                .map_err(|e| DaemonError::Network(crate::net::NetError::Session(Chain(&e).to_string())))?;
+            let config = net.zenoh_config().map_err(|e| {
+                DaemonError::Network(crate::net::NetError::Session(Chain(&e).to_string()))
+            })?;
             let session = crate::net::open_session(config).map_err(DaemonError::Network)?;
-            tracing::info!("network: Zenoh session {} listening on {}", session.zid(), net.listen.join(", "));
+            tracing::info!(
+                "network: Zenoh session {} listening on {}",
+                session.zid(),
+                net.listen.join(", ")
+            );
             self.session = Some(session);
         }
         let mut next_ping = Instant::now();
@@ -791,7 +795,10 @@ fn poll_camera(
     #[cfg(feature = "zenoh")]
     if let (Some(n), Some(ctx)) = (&cam.net, net) {
         let every = Duration::from_secs_f64(ctx.publish.stats_interval_s);
-        if cam.stats_published_at.is_none_or(|t| now.duration_since(t) >= every) {
+        if cam
+            .stats_published_at
+            .is_none_or(|t| now.duration_since(t) >= every)
+        {
             cam.stats_published_at = Some(now);
             n.publish_stats(&stats);
         }
@@ -865,9 +872,7 @@ fn camera_status(cam: &Camera) -> String {
                     .sinks
                     .iter()
                     .find(|k| k.name == "zenoh")
-                    .map(|k| {
-                        format!(", network {} sent, {} dropped", k.consumed, k.dropped)
-                    })
+                    .map(|k| format!(", network {} sent, {} dropped", k.consumed, k.dropped))
                     .unwrap_or_default();
                 format!(
                     "{:.1} fps, latency p50 {} p99 {} ms, dropped {} (queue {}, source {}, \

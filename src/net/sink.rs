@@ -73,12 +73,18 @@ impl PublishOptions {
     /// What is wrong with these options, as (field, problem).
     pub fn problem(&self) -> Option<(&'static str, String)> {
         if !(1..=64).contains(&self.depth) {
-            return Some(("depth", format!("{} is out of range: expected 1 to 64", self.depth)));
+            return Some((
+                "depth",
+                format!("{} is out of range: expected 1 to 64", self.depth),
+            ));
         }
         if self.shared_memory_mb > 4096 {
             return Some((
                 "shared_memory_mb",
-                format!("{} is out of range: expected 0 to 4096", self.shared_memory_mb),
+                format!(
+                    "{} is out of range: expected 0 to 4096",
+                    self.shared_memory_mb
+                ),
             ));
         }
         let s = self.stats_interval_s;
@@ -648,14 +654,8 @@ impl Sink for ZenohSink {
 
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
         let declare = |key: String, cc, express| {
-            declare_publisher(
-                &self.session,
-                key,
-                cc,
-                express,
-                Encoding::APPLICATION_JSON,
-            )
-            .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))
+            declare_publisher(&self.session, key, cc, express, Encoding::APPLICATION_JSON)
+                .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))
         };
         self.status = Some(declare(
             format!("fovea/{}/status", self.camera),
