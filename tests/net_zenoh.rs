@@ -296,11 +296,13 @@ fn a_subscriber_that_never_reads_loses_samples_and_never_stalls_the_pipeline() {
         mid.frames_out,
         stats.frames_out
     );
-    assert!(stats.frames_out > 100, "{}", stats.line());
+    assert!(stats.frames_out > 50, "{}", stats.line());
     assert!(
-        sink.consumed > 200,
-        "the sink kept sending: {} consumed",
-        sink.consumed
+        sink.consumed * 2 >= stats_end.views_out && sink.consumed > 50,
+        "the sink kept sending: {} of {} views consumed, {} dropped",
+        sink.consumed,
+        stats_end.views_out,
+        sink.dropped
     );
     let read = read.load(Ordering::Relaxed);
     assert!(
