@@ -3,8 +3,8 @@
 //! For each bundled recording (640×480, 1280×960), output (GREY, Rgb8) and transport — the
 //! in-process channel (4 pipeline subscriptions), Zenoh over loopback TCP with shared
 //! memory off, Zenoh with shared memory (the sink's pool) — the recording is replayed
-//! through the default views, paced as recorded (30 fps) or with `--fast` as fast as
-//! possible, to 4 subscribers (4 Zenoh sessions of this process, each connected to the
+//! through the default views, paced as recorded (the bundled recordings are 15 fps) or
+//! with `--fast` as fast as possible (lossless), to 4 subscribers (4 Zenoh sessions of this process, each connected to the
 //! publisher over 127.0.0.1). Per run: views/s received by each subscriber, views lost
 //! (published × 4 − received), added latency from the pipeline's publication to a
 //! subscriber's receive (p50/p99, all views, and the 512×512 `whole` view alone), and CPU
@@ -41,7 +41,7 @@ pub struct NetArgs {
     /// Subscribers.
     #[arg(long, default_value_t = 4)]
     subscribers: usize,
-    /// Replay as fast as possible (lossless) instead of at the recorded 30 fps.
+    /// Replay as fast as possible (lossless) instead of at the recorded rate (15 fps).
     #[arg(long)]
     fast: bool,
     /// Only these transports (channel, tcp, shm).
@@ -400,7 +400,7 @@ pub fn run(args: NetArgs) -> Result<()> {
         if args.fast {
             "as fast as possible"
         } else {
-            "paced as recorded (30 fps)"
+            "paced as recorded (15 fps)"
         },
         table(&rows)
     ))
