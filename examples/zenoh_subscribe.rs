@@ -51,6 +51,7 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let start = Instant::now();
     let mut window = Instant::now();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut first = true;
     while start.elapsed().as_secs_f64() < seconds {
         if let Ok(Some(sample)) = views.recv_timeout(Duration::from_millis(200)) {
             let bytes = sample.payload().to_bytes();
@@ -58,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
                 Ok((h, pixels)) => {
                     let name = sample.key_expr().as_str().rsplit('/').next().unwrap_or("");
                     *counts.entry(name.to_string()).or_default() += 1;
-                    if counts.values().sum::<u64>() == 1 {
+                    if std::mem::take(&mut first) {
                         println!(
                             "first: {name} #{} {}×{} {:?}, {} pixel bytes",
                             h.sequence,
