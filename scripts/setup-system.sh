@@ -18,21 +18,59 @@ PACKAGES=(
   busybox-static    # its userland (/init)
   v4l-utils         # v4l2-ctl in the guest: sets and reads back controls
   cpio kmod         # building the initramfs; modprobe --show-depends for the load order
+  # tests/vm/run.sh builds the kernel's `vimc` driver out of tree (Debian does not ship it):
+  # its source from linux-source-6.1, built against the headers of the VM's kernel.
+  linux-source-6.1 xz-utils make gcc
 )
+# Kernel headers for the VM's kernel (whatever linux-image-amd64 pulled in), added below.
+# Feature `libcamera` (crate `libcamera` 0.3) needs libcamera ≥ 0.3: Debian 12 has 0.0.3,
+# bookworm-backports 0.3.2. These come from that suite (added here if missing); the VM
+# check runs `cam` (libcamera-tools) and libcamera's pipeline handlers and IPA modules.
+BACKPORTS=(libcamera-dev libcamera-tools libcamera-ipa)
+BACKPORTS_MIN=0.3
+
+installed() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
+version_at_least() {
+  local v
+  v="$(dpkg-query -W -f='${Version}' "$1" 2>/dev/null)" || return 1
+  dpkg --compare-versions "$v" ge "$2"
+}
 
 missing=()
 for p in "${PACKAGES[@]}"; do
-  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+  installed "$p" || missing+=("$p")
 done
-if [ ${#missing[@]} -eq 0 ]; then
-  echo "setup-system: all ${#PACKAGES[@]} packages present"
+# The headers of every installed kernel image (the VM boots the newest; see tests/vm/run.sh).
+for img in /boot/vmlinuz-*; do
+  [ -e "$img" ] || continue
+  h="linux-headers-${img#/boot/vmlinuz-}"
+  installed "$h" || missing+=("$h")
+done
+missing_bpo=()
+for p in "${BACKPORTS[@]}"; do
+  { installed "$p" && version_at_least "$p" "$BACKPORTS_MIN"; } || missing_bpo+=("$p/bookworm-backports")
+done
+total=$(( ${#PACKAGES[@]} + ${#BACKPORTS[@]} ))
+if [ ${#missing[@]} -eq 0 ] && [ ${#missing_bpo[@]} -eq 0 ]; then
+  echo "setup-system: all $total packages present"
   exit 0
 fi
 if [ "$(id -u)" -ne 0 ]; then
-  echo "setup-system: missing packages (run as root to install): ${missing[*]}" >&2
+  echo "setup-system: missing packages (run as root to install): ${missing[*]} ${missing_bpo[*]}" >&2
   exit 1
 fi
-echo "setup-system: installing ${missing[*]}"
 export DEBIAN_FRONTEND=noninteractive
+if [ ${#missing_bpo[@]} -gt 0 ] \
+  && ! grep -rqs 'bookworm-backports' /etc/apt/sources.list /etc/apt/sources.list.d/; then
+  echo "setup-system: adding the bookworm-backports suite"
+  cat > /etc/apt/sources.list.d/bookworm-backports.sources <<'SRC'
+Types: deb
+URIs: http://deb.debian.org/debian
+Suites: bookworm-backports
+Components: main
+Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
+SRC
+fi
+echo "setup-system: installing ${missing[*]} ${missing_bpo[*]}"
 apt-get update -q
-apt-get install -y -q --no-install-recommends "${missing[@]}"
+apt-get install -y -q --no-install-recommends "${missing[@]}" "${missing_bpo[@]}"

@@ -72,8 +72,13 @@ fn vivid_vm() {
         .unwrap_or("");
     let (pass, total) = counts.split_once('/').expect("n/m in the marker");
     assert_eq!(pass, total, "{marker}");
-    // Every guest check of this binary ran.
-    let expected = GUEST_CHECKS.len().to_string();
+    // Every guest check of this binary ran (the libcamera ones when built with them).
+    let libcamera = if cfg!(feature = "libcamera") {
+        LIBCAMERA_CHECKS.len()
+    } else {
+        0
+    };
+    let expected = (GUEST_CHECKS.len() + libcamera).to_string();
     assert_eq!(total, expected, "{marker}: expected {expected} checks");
 }
 
@@ -100,6 +105,17 @@ const GUEST_CHECKS: &[&str] = &[
     "guest_daemon_survives_disconnect",
 ];
 
+/// The guest checks of feature `libcamera` (against vimc, in the same boot), in the order
+/// they appear at the end of this file.
+const LIBCAMERA_CHECKS: &[&str] = &[
+    "guest_libcamera_devices_list_vimc",
+    "guest_libcamera_capture_timestamps_and_sequence",
+    "guest_libcamera_controls_by_name",
+    "guest_libcamera_negotiation_and_errors",
+    "guest_libcamera_stop_start_and_reopen",
+    "guest_libcamera_run_end_to_end",
+];
+
 #[test]
 fn guest_check_list_is_complete() {
     let src = include_str!("v4l2_vivid.rs");
@@ -111,6 +127,7 @@ fn guest_check_list_is_complete() {
         .collect();
     let listed: Vec<String> = GUEST_CHECKS
         .iter()
+        .chain(LIBCAMERA_CHECKS)
         .map(|c| c.trim_start_matches("guest_").to_string())
         .collect();
     assert_eq!(found, listed);
@@ -1241,4 +1258,332 @@ fn guest_daemon_survives_disconnect() {
         .filter(|e| e.file_name().to_string_lossy().starts_with("fovea-"))
         .count();
     assert!(snaps >= 2, "{snaps} snapshots");
+}
+
+// ---------------------------------------------------------------------------------------
+// libcamera (feature `libcamera`): the LibcameraSource against vimc, in the same boot
+// ---------------------------------------------------------------------------------------
+
+#[cfg(feature = "libcamera")]
+mod lc {
+    use super::*;
+    use fovea::source::libcamera::{list_cameras, CameraRef, ConfigStatus, LibcameraSource};
+
+    /// vimc's libcamera camera (`platform/vimc.0 Sensor B`), as libcamera lists it.
+    pub fn vimc_id() -> String {
+        let cams = list_cameras().unwrap_or_else(|e| panic!("listing libcamera cameras: {e}"));
+        cams.iter()
+            .map(|c| c.id.clone())
+            .find(|id| id.contains("vimc"))
+            .unwrap_or_else(|| panic!("no vimc camera in libcamera's list: {cams:?}"))
+    }
+
+    pub fn cfg(width: u32, height: u32, controls: &[(&str, i64)]) -> CaptureConfig {
+        CaptureConfig {
+            width: Some(width),
+            height: Some(height),
+            controls: controls
+                .iter()
+                .map(|(k, v)| (k.to_string(), *v))
+                .collect::<BTreeMap<_, _>>(),
+            ..CaptureConfig::default()
+        }
+    }
+
+    pub fn open(cfg: &CaptureConfig) -> LibcameraSource {
+        let id = vimc_id();
+        LibcameraSource::open(&CameraRef::Id(id.clone()), cfg)
+            .unwrap_or_else(|e| panic!("opening libcamera:{id}: {}", fovea::error::Chain(&e)))
+    }
+
+    /// `n` frames (at most 60 s: vimc under TCG is slow), each with CLOCK_MONOTONIC read
+    /// right after it arrived.
+    pub fn capture(src: &mut dyn FrameSource, n: usize) -> Vec<(Frame, u64)> {
+        let pool = FramePool::new(4);
+        let deadline = Instant::now() + Duration::from_secs(60);
+        let mut frames = Vec::new();
+        while frames.len() < n {
+            assert!(
+                Instant::now() < deadline,
+                "only {} of {n} frames in 60 s",
+                frames.len()
+            );
+            match src.next_frame(&pool, Duration::from_millis(2000)) {
+                Ok(f) => frames.push((f, fovea::frame::monotonic_now_ns())),
+                Err(SourceError::Timeout { .. }) => {}
+                Err(e) => panic!("capture: {}", fovea::error::Chain(&e)),
+            }
+        }
+        frames
+    }
+
+    /// Mean of the decoded RGB bytes.
+    pub fn mean(info: &StreamInfo, frame: &Frame) -> f64 {
+        let img = rgb(info, frame);
+        img.iter().map(|&v| f64::from(v)).sum::<f64>() / img.len() as f64
+    }
+
+    pub fn status(src: &LibcameraSource) -> ConfigStatus {
+        src.negotiated().status
+    }
+}
+
+/// `fovea devices` lists vimc's libcamera camera with its id (the source spec), formats,
+/// sizes and controls, in JSON and as text.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_devices_list_vimc() {
+    let (json, _) = run_fovea(&["devices", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&json).expect("devices JSON");
+    let cams = v["libcamera"]["cameras"]
+        .as_array()
+        .unwrap_or_else(|| panic!("no libcamera cameras in {}", v["libcamera"]));
+    let vimc = cams
+        .iter()
+        .find(|c| c["id"].as_str().is_some_and(|id| id.contains("vimc")))
+        .unwrap_or_else(|| panic!("vimc not listed: {}", v["libcamera"]));
+    let id = vimc["id"].as_str().unwrap();
+    assert_eq!(vimc["spec"], format!("libcamera:{id}"));
+    let formats = vimc["formats"].as_array().unwrap();
+    let decodable: Vec<&str> = formats
+        .iter()
+        .filter_map(|f| f["fourcc"].as_str())
+        .collect();
+    eprintln!("vimc formats: {formats:?}");
+    assert!(
+        decodable.contains(&"BGR3") || decodable.contains(&"RGB3"),
+        "no packed RGB among {decodable:?}"
+    );
+    let controls = vimc["controls"].as_array().unwrap();
+    eprintln!("vimc controls: {controls:?}");
+    let brightness = controls
+        .iter()
+        .find(|c| c["name"] == "Brightness")
+        .unwrap_or_else(|| panic!("no Brightness control: {controls:?}"));
+    assert!(
+        brightness["min"].as_f64().unwrap() < brightness["max"].as_f64().unwrap(),
+        "{brightness}"
+    );
+    // The vivid listing is unchanged beside it.
+    assert!(v["devices"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|d| d["caps"]["driver"] == "vivid"));
+    let (text, _) = run_fovea(&["devices"]);
+    assert!(text.contains(&format!("libcamera:{id}")), "{text}");
+    assert!(text.contains("    brightness "), "{text}");
+}
+
+/// A small size from vimc through libcamera: the negotiated format reported, frames of
+/// exactly stride × height bytes that decode, sequence numbers strictly increasing with
+/// drops counted from their gaps, timestamps on CLOCK_MONOTONIC (at or before arrival,
+/// strictly increasing).
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_capture_timestamps_and_sequence() {
+    let mut src = lc::open(&lc::cfg(320, 240, &[]));
+    let info = src.stream().clone();
+    eprintln!("negotiated: {info:?} {:?}", src.negotiated());
+    assert_eq!((info.format.width, info.format.height), (320, 240), "{info:?}");
+    assert!(
+        matches!(lc::status(&src), ConfigStatus::Valid | ConfigStatus::Adjusted),
+        "{:?}",
+        src.negotiated()
+    );
+    assert_eq!(info.driver, "libcamera");
+    assert!(info.device.starts_with("libcamera:") && info.device.contains("vimc"), "{info:?}");
+    assert!(info.format.stride >= 320 * 3, "{info:?}");
+    let t0 = Instant::now();
+    let frames = lc::capture(&mut src, 12);
+    let secs = t0.elapsed().as_secs_f64();
+    let stats = src.stats();
+    eprintln!("12 frames in {secs:.2} s: {stats:?}");
+    let len = info.format.frame_len().unwrap();
+    let mut gaps = 0;
+    for w in frames.windows(2) {
+        let ((a, _), (b, _)) = (&w[0], &w[1]);
+        assert!(b.sequence > a.sequence, "sequence {} then {}", a.sequence, b.sequence);
+        gaps += b.sequence - a.sequence - 1;
+        assert!(
+            b.timestamp_ns > a.timestamp_ns,
+            "timestamps {} then {}",
+            a.timestamp_ns,
+            b.timestamp_ns
+        );
+    }
+    assert_eq!(stats.dropped, gaps, "{stats:?}");
+    assert_eq!(stats.frames, 12);
+    for (f, arrived) in &frames {
+        assert_eq!(f.bytes().len(), len, "frame {}", f.sequence);
+        assert!(f.timestamp_ns <= *arrived, "{} after arrival {arrived}", f.timestamp_ns);
+        assert!(
+            arrived - f.timestamp_ns < 2_000_000_000,
+            "timestamp {} is {} ms before arrival: not CLOCK_MONOTONIC?",
+            f.timestamp_ns,
+            (arrived - f.timestamp_ns) / 1_000_000
+        );
+    }
+    // vimc's sensor draws a test pattern: not a flat image.
+    let img = rgb(&info, &frames[11].0);
+    let (lo, hi) = img
+        .iter()
+        .fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    assert!(hi - lo > 100, "flat image {lo}..{hi}");
+}
+
+/// Controls by name, checked against the camera's ranges: Brightness at its minimum and
+/// maximum gives darker and brighter frames; out of range, or unknown, is refused before
+/// streaming, naming the range or the controls there are.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_controls_by_name() {
+    let cams = fovea::source::libcamera::list_cameras().unwrap();
+    let vimc = cams.iter().find(|c| c.id.contains("vimc")).unwrap();
+    let b = vimc
+        .controls
+        .iter()
+        .find(|c| c.name == "Brightness")
+        .unwrap_or_else(|| panic!("no Brightness: {:?}", vimc.controls));
+    let (min, max) = (b.min.ceil() as i64, b.max.floor() as i64);
+    let mut means = Vec::new();
+    for value in [min, max] {
+        let mut src = lc::open(&lc::cfg(160, 120, &[("brightness", value)]));
+        assert_eq!(
+            src.negotiated().controls,
+            vec![("Brightness".to_string(), value)]
+        );
+        let info = src.stream().clone();
+        let frames = lc::capture(&mut src, 4);
+        let m = lc::mean(&info, &frames[3].0);
+        eprintln!("brightness {value}: mean {m:.1}");
+        means.push(m);
+    }
+    assert!(
+        means[1] > means[0] + 40.0,
+        "brightness {min} → mean {:.1}, {max} → {:.1}",
+        means[0],
+        means[1]
+    );
+    let id = lc::vimc_id();
+    for (name, value, needle) in [
+        ("brightness", max + 5, "is outside 'Brightness' range"),
+        ("focus", 1, "no such control (this camera has: "),
+    ] {
+        match LibcameraSource::open(&CameraRef::Id(id.clone()), &lc::cfg(160, 120, &[(name, value)])) {
+            Err(SourceError::Control { reason, .. }) => {
+                assert!(reason.contains(needle), "{name}={value}: {reason}")
+            }
+            Err(e) => panic!("{name}={value}: expected a control error, got {e}"),
+            Ok(_) => panic!("{name}={value} was accepted"),
+        }
+    }
+}
+
+#[cfg(feature = "libcamera")]
+use fovea::source::libcamera::{CameraRef, ConfigStatus, LibcameraSource};
+
+/// What libcamera adjusted is reported as such; a format it does not offer, a camera that
+/// is not there and a camera already in use are errors that say so.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_negotiation_and_errors() {
+    // An odd size: libcamera (vimc's pipeline aligns sizes) adjusts it.
+    let src = lc::open(&lc::cfg(323, 241, &[]));
+    let n = src.negotiated().clone();
+    let f = src.stream().format;
+    eprintln!("323x241 → {f}: {n:?}");
+    if (f.width, f.height) != (323, 241) {
+        assert_eq!(n.status, ConfigStatus::Adjusted, "{n:?}");
+        assert!(
+            n.adjustments
+                .iter()
+                .any(|a| a.contains(&format!("asked for 323x241, libcamera chose {}x{}", f.width, f.height))),
+            "{n:?}"
+        );
+    } else {
+        assert_eq!(n.status, ConfigStatus::Valid, "{n:?}");
+    }
+    // The camera is acquired: a second open is refused, and names the camera.
+    let id = lc::vimc_id();
+    match LibcameraSource::open(&CameraRef::Id(id.clone()), &lc::cfg(160, 120, &[])) {
+        Err(e) => assert!(e.to_string().contains("is in use"), "{e}"),
+        Ok(_) => panic!("a camera acquired twice"),
+    }
+    drop(src);
+    // YUYV: libcamera's vimc pipeline offers packed RGB only.
+    let mut yuyv = lc::cfg(160, 120, &[]);
+    yuyv.format = FourCc::parse("YUYV");
+    match LibcameraSource::open(&CameraRef::Id(id.clone()), &yuyv) {
+        Err(SourceError::Negotiation { reason, .. }) => {
+            assert!(reason.contains("format YUYV not offered (the camera offers: "), "{reason}")
+        }
+        Err(e) => panic!("YUYV: expected a negotiation error, got {e}"),
+        Ok(s) => eprintln!("YUYV accepted: {:?}", s.stream()),
+    }
+    // No such camera: Disconnected (so a pipeline retries), naming what there is.
+    match LibcameraSource::open(&CameraRef::Id("imx219".into()), &lc::cfg(160, 120, &[])) {
+        Err(e @ SourceError::Disconnected { .. }) => {
+            let t = e.to_string();
+            assert!(t.starts_with("libcamera:imx219: disconnected: no such camera"), "{t}");
+            assert!(t.contains(&id), "{t}");
+        }
+        Err(e) => panic!("expected Disconnected, got {e}"),
+        Ok(_) => panic!("opened a camera that is not there"),
+    }
+    // Through the spec, as the pipeline opens it.
+    let spec: fovea::source::SourceSpec = format!("libcamera:{id}").parse().unwrap();
+    let opts = fovea::source::OpenOptions {
+        capture: lc::cfg(160, 120, &[]),
+        ..Default::default()
+    };
+    let mut s = fovea::source::open(&spec, &opts).unwrap();
+    assert_eq!(lc::capture(&mut s, 2).len(), 2);
+}
+
+/// Stop and start again (twice), then drop and reopen: frames keep coming, sequence
+/// numbers restart without counting drops, timestamps keep increasing.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_stop_start_and_reopen() {
+    let cfg = lc::cfg(160, 120, &[]);
+    let mut src = lc::open(&cfg);
+    let mut last_ts = 0;
+    for round in 0..3 {
+        src.start().unwrap();
+        let frames = lc::capture(&mut src, 3);
+        assert!(frames[0].0.timestamp_ns > last_ts, "round {round}");
+        last_ts = frames[2].0.timestamp_ns;
+        src.stop().unwrap();
+        src.stop().unwrap(); // idempotent
+    }
+    let stats = src.stats();
+    assert_eq!(stats.frames, 9, "{stats:?}");
+    drop(src);
+    // A fresh open (a fresh libcamera camera manager: the last source let it go).
+    let mut src = lc::open(&cfg);
+    assert_eq!(lc::capture(&mut src, 3).len(), 3);
+}
+
+/// `fovea run --source libcamera:<id>` end to end: a few small frames through the
+/// pipeline, its statistics as JSON.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_run_end_to_end() {
+    let spec = format!("libcamera:{}", lc::vimc_id());
+    let (json, err) = run_fovea(&[
+        "run", "--source", &spec, "--width", "320", "--height", "240", "--frames", "5",
+        "--json",
+    ]);
+    eprintln!("{err}");
+    let stats: serde_json::Value =
+        serde_json::from_str(&json).unwrap_or_else(|e| panic!("stats JSON: {e}: {json}"));
+    assert_eq!(u(&stats, "frames_in"), 5, "{stats}");
+    assert!(u(&stats, "frames_out") >= 1, "{stats}");
 }

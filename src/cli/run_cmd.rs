@@ -244,7 +244,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         builder = builder.attention(config, view);
     }
     // A recording or scene as fast as possible: process every frame rather than drop.
-    if matches!(args.pace, Pace::Fast) && !matches!(source, SourceSpec::V4l2(_)) {
+    if matches!(args.pace, Pace::Fast) && !source.is_camera() {
         builder = builder.lossless(true);
     }
     if let Some(path) = &args.record {

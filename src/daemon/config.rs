@@ -625,7 +625,7 @@ fn check_source(spec: &SourceSpec) -> Result<(), SourceError> {
         SourceSpec::Sim(_) | SourceSpec::Pattern(_) => {
             crate::source::open(spec, &Default::default()).map(|_| ())
         }
-        SourceSpec::V4l2(_) => Ok(()),
+        SourceSpec::V4l2(_) | SourceSpec::Libcamera(_) => Ok(()),
     }
 }
 

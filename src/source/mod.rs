@@ -44,6 +44,7 @@
 
 mod capture;
 mod feed;
+pub mod libcamera;
 pub mod pattern;
 pub mod replay;
 pub mod sim;
@@ -177,13 +178,15 @@ impl<S: FrameSource + ?Sized> FrameSource for Box<S> {
     }
 }
 
-/// Which source to open: `v4l2:/dev/video0`, `v4l2:0` (index), `replay:FILE.mcap`,
-/// `sim:SCENE.ron`, `pattern:YUYV:320x240@30`. In config files (serde) a source is the
+/// Which source to open: `v4l2:/dev/video0`, `v4l2:0` (index), `libcamera:<id>` or
+/// `libcamera:0` (index), `replay:FILE.mcap`, `sim:SCENE.ron`, `pattern:YUYV:320x240@30`. In config files (serde) a source is the
 /// same string, e.g. `source: "v4l2:/dev/video0"` in RON.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum SourceSpec {
     /// A V4L2 capture device.
     V4l2(v4l2::DeviceRef),
+    /// A libcamera camera (feature `libcamera`): `libcamera:platform/vimc.0 Sensor B`.
+    Libcamera(libcamera::CameraRef),
     /// A recording.
     Replay(PathBuf),
     /// A simulated scene (`sim:SCENE.ron`).
@@ -192,12 +195,21 @@ pub enum SourceSpec {
     Pattern(pattern::PatternSpec),
 }
 
+impl SourceSpec {
+    /// A live camera (V4L2 or libcamera): frames come at the camera's pace, and a slow
+    /// consumer drops frames rather than stalling it (recordings and scenes may instead be
+    /// processed losslessly).
+    pub fn is_camera(&self) -> bool {
+        matches!(self, SourceSpec::V4l2(_) | SourceSpec::Libcamera(_))
+    }
+}
+
 impl std::str::FromStr for SourceSpec {
     type Err = String;
 
     fn from_str(s: &str) -> Result<SourceSpec, String> {
         let (kind, rest) = s.split_once(':').ok_or_else(|| {
-            format!("source '{s}': expected v4l2:/dev/videoN, v4l2:N, replay:FILE.mcap or sim:SCENE.ron")
+            format!("source '{s}': expected v4l2:/dev/videoN, v4l2:N, libcamera:ID, replay:FILE.mcap or sim:SCENE.ron")
         })?;
         if rest.is_empty() {
             return Err(format!("source '{s}': nothing after '{kind}:'"));
@@ -207,11 +219,12 @@ impl std::str::FromStr for SourceSpec {
                 Ok(i) => v4l2::DeviceRef::Index(i),
                 Err(_) => v4l2::DeviceRef::Path(PathBuf::from(rest)),
             })),
+            "libcamera" => Ok(SourceSpec::Libcamera(libcamera::CameraRef::parse(rest))),
             "replay" => Ok(SourceSpec::Replay(PathBuf::from(rest))),
             "sim" => Ok(SourceSpec::Sim(PathBuf::from(rest))),
             "pattern" => Ok(SourceSpec::Pattern(rest.parse()?)),
             _ => Err(format!(
-                "source '{s}': unknown kind '{kind}' (expected v4l2, replay, sim or pattern)"
+                "source '{s}': unknown kind '{kind}' (expected v4l2, libcamera, replay, sim or pattern)"
             )),
         }
     }
@@ -221,6 +234,7 @@ impl fmt::Display for SourceSpec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             SourceSpec::V4l2(d) => write!(f, "v4l2:{d}"),
+            SourceSpec::Libcamera(c) => write!(f, "libcamera:{c}"),
             SourceSpec::Replay(p) => write!(f, "replay:{}", p.display()),
             SourceSpec::Sim(p) => write!(f, "sim:{}", p.display()),
             SourceSpec::Pattern(p) => write!(f, "pattern:{p}"),
@@ -257,6 +271,17 @@ pub struct OpenOptions {
 pub fn open(spec: &SourceSpec, options: &OpenOptions) -> Result<Box<dyn FrameSource>, SourceError> {
     match spec {
         SourceSpec::V4l2(dev) => v4l2::open(dev, &options.capture),
+        #[cfg(feature = "libcamera")]
+        SourceSpec::Libcamera(cam) => Ok(Box::new(libcamera::LibcameraSource::open(
+            cam,
+            &options.capture,
+        )?)),
+        #[cfg(not(feature = "libcamera"))]
+        SourceSpec::Libcamera(cam) => Err(SourceError::Unsupported(format!(
+            "{}: this fovea was built without the `libcamera` feature (rebuild with \
+             `--features libcamera`; it needs libcamera >= 0.3, see the README)",
+            libcamera::device_name(cam)
+        ))),
         SourceSpec::Replay(path) => Ok(Box::new(replay::ReplaySource::open(
             path,
             options.replay.clone(),
@@ -277,7 +302,8 @@ mod tests {
             sources: Vec<SourceSpec>,
         }
         let text = r#"(sources: ["v4l2:/dev/video2", "v4l2:0", "replay:a.mcap",
-            "sim:scene.ron", "pattern:YUYV:64x48@30"])"#;
+            "sim:scene.ron", "pattern:YUYV:64x48@30", "libcamera:platform/vimc.0 Sensor B",
+            "libcamera:1"])"#;
         let c: Config = ron::from_str(text).unwrap();
         assert_eq!(
             c.sources[0],
@@ -286,6 +312,12 @@ mod tests {
         assert_eq!(c.sources[1], SourceSpec::V4l2(v4l2::DeviceRef::Index(0)));
         assert_eq!(c.sources[2], SourceSpec::Replay("a.mcap".into()));
         assert!(matches!(c.sources[4], SourceSpec::Pattern(_)));
+        assert_eq!(
+            c.sources[5],
+            SourceSpec::Libcamera(libcamera::CameraRef::Id("platform/vimc.0 Sensor B".into()))
+        );
+        assert_eq!(c.sources[6], SourceSpec::Libcamera(libcamera::CameraRef::Index(1)));
+        assert_eq!(c.sources[5].to_string(), "libcamera:platform/vimc.0 Sensor B");
         let back: Config = ron::from_str(&ron::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
         let e = ron::from_str::<Config>(r#"(sources: ["usb:3"])"#).unwrap_err();

@@ -1,6 +1,9 @@
 #!/usr/bin/env bash
 # Boot a tiny VM (QEMU, TCG) whose kernel has the `vivid` virtual capture driver loaded,
-# run fovea's checks inside it against that real kernel driver, and report.
+# run fovea's checks inside it against that real kernel driver, and report. When the
+# fovea binary links libcamera (feature `libcamera`), the same boot also loads `vimc` (the
+# kernel's virtual media-controller camera, which libcamera has a pipeline handler for)
+# with libcamera's vimc IPA module, for the `guest_libcamera_*` checks.
 #
 #   FOVEA_BIN=target/debug/fovea FOVEA_GUEST_TEST=target/debug/deps/v4l2_vivid-HASH \
 #     tests/vm/run.sh
@@ -17,6 +20,8 @@
 #   FOVEA_VM_CHECKS              space-separated check names to run (default: all)
 #   FOVEA_VM_EXPORT_DIR          unpack what the checks left in the guest's /out here
 #   FOVEA_VM_WORK                build directory to use and keep (default: a temp dir)
+#   FOVEA_VIMC_CACHE             where the vimc module is built once per kernel (default
+#                                target/vm-vimc; a second run does not rebuild it)
 # Exit: 0 all checks passed; 1 a check failed or no result marker; 2 missing tools.
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
@@ -40,6 +45,38 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 : "${FOVEA_BIN:?set FOVEA_BIN to the fovea binary}"
 : "${FOVEA_GUEST_TEST:?set FOVEA_GUEST_TEST to the guest test binary}"
+
+# Feature `libcamera`: the binary links libcamera, so the guest gets vimc and libcamera.
+libcamera_so="$(ldd "$FOVEA_BIN" 2>/dev/null | awk '/libcamera\.so/{print $3; exit}')"
+if [ -n "$libcamera_so" ]; then
+  # Debian's kernel does not build vimc (CONFIG_VIDEO_VIMC is not set); it builds out of
+  # tree in seconds from linux-source's drivers/media/test-drivers/vimc against the
+  # headers of the same kernel (scripts/setup-system.sh installs both).
+  vimc_cache="${FOVEA_VIMC_CACHE:-$repo/target/vm-vimc}/$kver"
+  if [ ! -s "$vimc_cache/vimc.ko" ]; then
+    src_tar="$(ls /usr/src/linux-source-*.tar.xz 2>/dev/null | tail -n 1)"
+    headers="/usr/src/linux-headers-$kver"
+    if [ -z "$src_tar" ] || [ ! -d "$headers" ] || ! command -v make >/dev/null; then
+      echo "vm: the libcamera checks need linux-source-6.1, linux-headers-$kver and make \
+(scripts/setup-system.sh installs them)" >&2
+      exit 2
+    fi
+    t0=$(date +%s)
+    rm -rf "$vimc_cache/src"; mkdir -p "$vimc_cache/src"
+    top="$(basename "$src_tar" .tar.xz)"  # linux-source-6.1: the tarball's top directory
+    tar -xJf "$src_tar" -C "$vimc_cache/src" "$top/drivers/media/test-drivers/vimc"
+    vimc_dir="$vimc_cache/src/$top/drivers/media/test-drivers/vimc"
+    if ! make -s -C "$headers" M="$vimc_dir" CONFIG_VIDEO_VIMC=m modules \
+      > "$vimc_cache/build.log" 2>&1; then
+      cat "$vimc_cache/build.log" >&2
+      echo "vm: building vimc failed (log above)" >&2
+      exit 1
+    fi
+    cp "$vimc_dir/vimc.ko" "$vimc_cache/vimc.ko"
+    rm -rf "$vimc_cache/src"
+    echo "vm: built vimc for $kver in $(( $(date +%s) - t0 ))s ($vimc_cache/vimc.ko)" >&2
+  fi
+fi
 
 if [ -n "${FOVEA_VM_WORK:-}" ]; then
   work="$FOVEA_VM_WORK"; rm -rf "$work"; mkdir -p "$work"
@@ -69,14 +106,41 @@ while read -r cmd path _; do
     *) echo "vm: unexpected module file $path" >&2; exit 1 ;;
   esac
   echo "$name" >> "$root/modules/order"
-done < <(modprobe -S "$kver" --show-depends vivid)
+done < <(
+  modprobe -S "$kver" --show-depends vivid
+  # vimc's dependencies (loaded before vivid, harmless); vimc itself is loaded by /init
+  # after vivid, so that vivid keeps /dev/video0.
+  if [ -n "$libcamera_so" ]; then
+    for dep in $(modinfo -F depends "$vimc_cache/vimc.ko" | tr ',' ' '); do
+      modprobe -S "$kver" --show-depends "$dep"
+    done
+  fi
+)
+# Each module once, in first-needed order.
+awk '!seen[$0]++' "$root/modules/order" > "$root/modules/order.tmp"
+mv "$root/modules/order.tmp" "$root/modules/order"
+extra_libs=()
+if [ -n "$libcamera_so" ]; then
+  cp "$vimc_cache/vimc.ko" "$root/modules/vimc.ko"
+  # libcamera's vimc IPA module with its signature (unstripped: the signature covers the
+  # file; without a valid one libcamera runs it isolated through vimc_ipa_proxy, also
+  # copied) and its tuning file, at the paths libcamera was built with.
+  lcdir="$(dirname "$libcamera_so")/libcamera"
+  mkdir -p "$root$lcdir" "$root/usr/share/libcamera/ipa"
+  for f in ipa_vimc.so ipa_vimc.so.sign vimc_ipa_proxy; do
+    [ -e "$lcdir/$f" ] || { echo "vm: $lcdir/$f missing (libcamera-ipa)" >&2; exit 2; }
+    cp -L "$lcdir/$f" "$root$lcdir/$f"
+  done
+  cp -r /usr/share/libcamera/ipa/vimc "$root/usr/share/libcamera/ipa/vimc"
+  extra_libs=("$lcdir/ipa_vimc.so" "$lcdir/vimc_ipa_proxy")
+fi
 
 # The binaries, and every library they load (at the same paths) with the loader.
 # Debug info would make the initramfs ~10× larger than the guest's memory can unpack.
 strip --strip-debug -o "$root/bin/fovea" "$FOVEA_BIN"
 strip --strip-debug -o "$root/bin/guest" "$FOVEA_GUEST_TEST"
 install -m 755 "$(command -v v4l2-ctl)" "$root/bin/v4l2-ctl"
-for bin in "$FOVEA_BIN" "$FOVEA_GUEST_TEST" "$(command -v v4l2-ctl)"; do
+for bin in "$FOVEA_BIN" "$FOVEA_GUEST_TEST" "$(command -v v4l2-ctl)" "${extra_libs[@]}"; do
   { ldd "$bin" 2>/dev/null || true; } | awk '/=> \//{print $3} /^\s*\/[^ ]*ld-linux/{print $1}'
 done | sort -u | while read -r lib; do
   mkdir -p "$root$(dirname "$lib")"
