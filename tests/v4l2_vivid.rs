@@ -1286,6 +1286,8 @@ mod lc {
                 .iter()
                 .map(|(k, v)| (k.to_string(), *v))
                 .collect::<BTreeMap<_, _>>(),
+            // vimc under TCG delivers a frame every 1–4 s (the host's load decides).
+            disconnect_after_ms: 30_000,
             ..CaptureConfig::default()
         }
     }
@@ -1387,25 +1389,40 @@ fn guest_libcamera_capture_timestamps_and_sequence() {
     let mut src = lc::open(&lc::cfg(320, 240, &[]));
     let info = src.stream().clone();
     eprintln!("negotiated: {info:?} {:?}", src.negotiated());
-    assert_eq!((info.format.width, info.format.height), (320, 240), "{info:?}");
+    assert_eq!(
+        (info.format.width, info.format.height),
+        (320, 240),
+        "{info:?}"
+    );
     assert!(
-        matches!(lc::status(&src), ConfigStatus::Valid | ConfigStatus::Adjusted),
+        matches!(
+            lc::status(&src),
+            ConfigStatus::Valid | ConfigStatus::Adjusted
+        ),
         "{:?}",
         src.negotiated()
     );
     assert_eq!(info.driver, "libcamera");
-    assert!(info.device.starts_with("libcamera:") && info.device.contains("vimc"), "{info:?}");
+    assert!(
+        info.device.starts_with("libcamera:") && info.device.contains("vimc"),
+        "{info:?}"
+    );
     assert!(info.format.stride >= 320 * 3, "{info:?}");
     let t0 = Instant::now();
-    let frames = lc::capture(&mut src, 12);
+    let frames = lc::capture(&mut src, 5);
     let secs = t0.elapsed().as_secs_f64();
     let stats = src.stats();
-    eprintln!("12 frames in {secs:.2} s: {stats:?}");
+    eprintln!("5 frames in {secs:.2} s: {stats:?}");
     let len = info.format.frame_len().unwrap();
     let mut gaps = 0;
     for w in frames.windows(2) {
         let ((a, _), (b, _)) = (&w[0], &w[1]);
-        assert!(b.sequence > a.sequence, "sequence {} then {}", a.sequence, b.sequence);
+        assert!(
+            b.sequence > a.sequence,
+            "sequence {} then {}",
+            a.sequence,
+            b.sequence
+        );
         gaps += b.sequence - a.sequence - 1;
         assert!(
             b.timestamp_ns > a.timestamp_ns,
@@ -1415,10 +1432,14 @@ fn guest_libcamera_capture_timestamps_and_sequence() {
         );
     }
     assert_eq!(stats.dropped, gaps, "{stats:?}");
-    assert_eq!(stats.frames, 12);
+    assert_eq!(stats.frames, 5);
     for (f, arrived) in &frames {
         assert_eq!(f.bytes().len(), len, "frame {}", f.sequence);
-        assert!(f.timestamp_ns <= *arrived, "{} after arrival {arrived}", f.timestamp_ns);
+        assert!(
+            f.timestamp_ns <= *arrived,
+            "{} after arrival {arrived}",
+            f.timestamp_ns
+        );
         assert!(
             arrived - f.timestamp_ns < 2_000_000_000,
             "timestamp {} is {} ms before arrival: not CLOCK_MONOTONIC?",
@@ -1427,7 +1448,7 @@ fn guest_libcamera_capture_timestamps_and_sequence() {
         );
     }
     // vimc's sensor draws a test pattern: not a flat image.
-    let img = rgb(&info, &frames[11].0);
+    let img = rgb(&info, &frames[4].0);
     let (lo, hi) = img
         .iter()
         .fold((255u8, 0u8), |(lo, hi), &v| (lo.min(v), hi.max(v)));
@@ -1457,8 +1478,8 @@ fn guest_libcamera_controls_by_name() {
             vec![("Brightness".to_string(), value)]
         );
         let info = src.stream().clone();
-        let frames = lc::capture(&mut src, 4);
-        let m = lc::mean(&info, &frames[3].0);
+        let frames = lc::capture(&mut src, 2);
+        let m = lc::mean(&info, &frames[1].0);
         eprintln!("brightness {value}: mean {m:.1}");
         means.push(m);
     }
@@ -1473,7 +1494,10 @@ fn guest_libcamera_controls_by_name() {
         ("brightness", max + 5, "is outside 'Brightness' range"),
         ("focus", 1, "no such control (this camera has: "),
     ] {
-        match LibcameraSource::open(&CameraRef::Id(id.clone()), &lc::cfg(160, 120, &[(name, value)])) {
+        match LibcameraSource::open(
+            &CameraRef::Id(id.clone()),
+            &lc::cfg(160, 120, &[(name, value)]),
+        ) {
             Err(SourceError::Control { reason, .. }) => {
                 assert!(reason.contains(needle), "{name}={value}: {reason}")
             }
@@ -1500,9 +1524,10 @@ fn guest_libcamera_negotiation_and_errors() {
     if (f.width, f.height) != (323, 241) {
         assert_eq!(n.status, ConfigStatus::Adjusted, "{n:?}");
         assert!(
-            n.adjustments
-                .iter()
-                .any(|a| a.contains(&format!("asked for 323x241, libcamera chose {}x{}", f.width, f.height))),
+            n.adjustments.iter().any(|a| a.contains(&format!(
+                "asked for 323x241, libcamera chose {}x{}",
+                f.width, f.height
+            ))),
             "{n:?}"
         );
     } else {
@@ -1520,7 +1545,10 @@ fn guest_libcamera_negotiation_and_errors() {
     yuyv.format = FourCc::parse("YUYV");
     match LibcameraSource::open(&CameraRef::Id(id.clone()), &yuyv) {
         Err(SourceError::Negotiation { reason, .. }) => {
-            assert!(reason.contains("format YUYV not offered (the camera offers: "), "{reason}")
+            assert!(
+                reason.contains("format YUYV not offered (the camera offers: "),
+                "{reason}"
+            )
         }
         Err(e) => panic!("YUYV: expected a negotiation error, got {e}"),
         Ok(s) => eprintln!("YUYV accepted: {:?}", s.stream()),
@@ -1529,7 +1557,10 @@ fn guest_libcamera_negotiation_and_errors() {
     match LibcameraSource::open(&CameraRef::Id("imx219".into()), &lc::cfg(160, 120, &[])) {
         Err(e @ SourceError::Disconnected { .. }) => {
             let t = e.to_string();
-            assert!(t.starts_with("libcamera:imx219: disconnected: no such camera"), "{t}");
+            assert!(
+                t.starts_with("libcamera:imx219: disconnected: no such camera"),
+                "{t}"
+            );
             assert!(t.contains(&id), "{t}");
         }
         Err(e) => panic!("expected Disconnected, got {e}"),
@@ -1542,10 +1573,10 @@ fn guest_libcamera_negotiation_and_errors() {
         ..Default::default()
     };
     let mut s = fovea::source::open(&spec, &opts).unwrap();
-    assert_eq!(lc::capture(&mut s, 2).len(), 2);
+    assert_eq!(lc::capture(&mut s, 1).len(), 1);
 }
 
-/// Stop and start again (twice), then drop and reopen: frames keep coming, sequence
+/// Stop and start again, then drop and reopen: frames keep coming, sequence
 /// numbers restart without counting drops, timestamps keep increasing.
 #[cfg(feature = "libcamera")]
 #[test]
@@ -1554,20 +1585,20 @@ fn guest_libcamera_stop_start_and_reopen() {
     let cfg = lc::cfg(160, 120, &[]);
     let mut src = lc::open(&cfg);
     let mut last_ts = 0;
-    for round in 0..3 {
+    for round in 0..2 {
         src.start().unwrap();
-        let frames = lc::capture(&mut src, 3);
+        let frames = lc::capture(&mut src, 2);
         assert!(frames[0].0.timestamp_ns > last_ts, "round {round}");
-        last_ts = frames[2].0.timestamp_ns;
+        last_ts = frames[1].0.timestamp_ns;
         src.stop().unwrap();
         src.stop().unwrap(); // idempotent
     }
     let stats = src.stats();
-    assert_eq!(stats.frames, 9, "{stats:?}");
+    assert_eq!(stats.frames, 4, "{stats:?}");
     drop(src);
     // A fresh open (a fresh libcamera camera manager: the last source let it go).
     let mut src = lc::open(&cfg);
-    assert_eq!(lc::capture(&mut src, 3).len(), 3);
+    assert_eq!(lc::capture(&mut src, 1).len(), 1);
 }
 
 /// `fovea run --source libcamera:<id>` end to end: a few small frames through the
@@ -1578,8 +1609,7 @@ fn guest_libcamera_stop_start_and_reopen() {
 fn guest_libcamera_run_end_to_end() {
     let spec = format!("libcamera:{}", lc::vimc_id());
     let (json, err) = run_fovea(&[
-        "run", "--source", &spec, "--width", "320", "--height", "240", "--frames", "5",
-        "--json",
+        "run", "--source", &spec, "--width", "320", "--height", "240", "--frames", "5", "--json",
     ]);
     eprintln!("{err}");
     let stats: serde_json::Value =

@@ -34,8 +34,9 @@ enum Pace {
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// v4l2:/dev/video0, v4l2:N, replay:FILE.mcap, sim:SCENE.ron or pattern:…; default the
-    /// first V4L2 capture device, or the bundled recording when there is none.
+    /// v4l2:/dev/video0, v4l2:N, libcamera:ID, replay:FILE.mcap, sim:SCENE.ron or
+    /// pattern:…; default the first V4L2 capture device, or the bundled recording when
+    /// there is none.
     #[arg(long)]
     source: Option<SourceSpec>,
     /// Calibration (RON); default the one a replayed recording names (beside the

@@ -229,7 +229,7 @@ fn start_pipeline(
         .interp(cam.options.interp)
         .output(cam.options.output)
         .fill(cam.options.fill);
-    if !cfg.realtime && !cfg.source.is_camera() {
+    if !cfg.realtime && !matches!(cfg.source, SourceSpec::V4l2(_) | SourceSpec::Libcamera(_)) {
         builder = builder.lossless(true);
     }
     let mut recording = None;

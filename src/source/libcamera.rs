@@ -110,7 +110,10 @@ pub fn v4l2_to_drm(fourcc: FourCc) -> Option<u32> {
 
 /// A DRM fourcc as text (`RG24`), for messages about formats fovea does not decode.
 pub fn drm_name(drm_fourcc: u32) -> String {
-    FourCc(drm_fourcc.to_le_bytes()).to_string().trim_end().to_string()
+    FourCc(drm_fourcc.to_le_bytes())
+        .to_string()
+        .trim_end()
+        .to_string()
 }
 
 /// What kind of value a control takes.
@@ -376,8 +379,14 @@ mod tests {
         // DRM_FORMAT_RGB888 = fourcc_code('R','G','2','4'): [B, G, R] in memory.
         let rgb888 = u32::from_le_bytes(*b"RG24");
         assert_eq!(drm_to_v4l2(rgb888, 0), Some(FourCc::BGR24));
-        assert_eq!(drm_to_v4l2(u32::from_le_bytes(*b"BG24"), 0), Some(FourCc::RGB24));
-        assert_eq!(drm_to_v4l2(u32::from_le_bytes(*b"YUYV"), 0), Some(FourCc::YUYV));
+        assert_eq!(
+            drm_to_v4l2(u32::from_le_bytes(*b"BG24"), 0),
+            Some(FourCc::RGB24)
+        );
+        assert_eq!(
+            drm_to_v4l2(u32::from_le_bytes(*b"YUYV"), 0),
+            Some(FourCc::YUYV)
+        );
         // A tiled or compressed layout (non-zero modifier) is not the linear format.
         assert_eq!(drm_to_v4l2(rgb888, 1), None);
         // Bayer (raw sensor) formats are not decoded by fovea.
@@ -407,7 +416,10 @@ mod tests {
             ("auto_exposure", "AeEnable"),
             ("brightness", "Brightness"),
         ] {
-            assert_eq!(find_control(&controls, name).map(|c| c.name.as_str()), Some(want));
+            assert_eq!(
+                find_control(&controls, name).map(|c| c.name.as_str()),
+                Some(want)
+            );
         }
         assert!(find_control(&controls, "gain").is_none());
     }
@@ -422,15 +434,24 @@ mod tests {
             ctl("Brightness", ControlKind::Float, -1.0, 1.0),
             fdl,
         ];
-        let ok: BTreeMap<String, i64> =
-            [("exposure".into(), 5000), ("brightness".into(), -1), ("auto_exposure".into(), 0)]
-                .into();
+        let ok: BTreeMap<String, i64> = [
+            ("exposure".into(), 5000),
+            ("brightness".into(), -1),
+            ("auto_exposure".into(), 0),
+        ]
+        .into();
         let set = check_controls("libcamera:x", &controls, &ok).unwrap();
         assert_eq!(set.len(), 3);
-        assert!(set.iter().any(|(_, v, a)| *v == -1.0 && a.driver_name == "Brightness"));
+        assert!(set
+            .iter()
+            .any(|(_, v, a)| *v == -1.0 && a.driver_name == "Brightness"));
         let cases: [(&str, i64, &str); 5] = [
             ("brightness", 2, "2 is outside 'Brightness' range -1..=1"),
-            ("exposure", 5, "5 is outside 'ExposureTime' range 10..=66000"),
+            (
+                "exposure",
+                5,
+                "5 is outside 'ExposureTime' range 10..=66000",
+            ),
             ("auto_exposure", 2, "2 for 'AeEnable': expected 0 or 1"),
             ("frame_duration_limits", 3, "array control"),
             (
@@ -444,7 +465,10 @@ mod tests {
             let e = check_controls("libcamera:x", &controls, &wanted).unwrap_err();
             let text = e.to_string();
             assert!(text.contains(want), "{text}");
-            assert!(text.starts_with(&format!("libcamera:x: control '{name}': ")), "{text}");
+            assert!(
+                text.starts_with(&format!("libcamera:x: control '{name}': ")),
+                "{text}"
+            );
         }
     }
 
@@ -453,10 +477,16 @@ mod tests {
         let none = no_camera_error(&CameraRef::Index(0), &[]);
         assert!(matches!(none, SourceError::Disconnected { .. }));
         let text = none.to_string();
-        assert!(text.starts_with("libcamera:0: disconnected: libcamera lists no cameras"), "{text}");
+        assert!(
+            text.starts_with("libcamera:0: disconnected: libcamera lists no cameras"),
+            "{text}"
+        );
         let ids = vec!["platform/vimc.0 Sensor B".to_string()];
         assert_eq!(select_camera(&CameraRef::Index(0), &ids).unwrap(), 0);
-        assert_eq!(select_camera(&CameraRef::Id(ids[0].clone()), &ids).unwrap(), 0);
+        assert_eq!(
+            select_camera(&CameraRef::Id(ids[0].clone()), &ids).unwrap(),
+            0
+        );
         let text = select_camera(&CameraRef::Id("imx219".into()), &ids)
             .unwrap_err()
             .to_string();

@@ -316,8 +316,14 @@ mod tests {
             c.sources[5],
             SourceSpec::Libcamera(libcamera::CameraRef::Id("platform/vimc.0 Sensor B".into()))
         );
-        assert_eq!(c.sources[6], SourceSpec::Libcamera(libcamera::CameraRef::Index(1)));
-        assert_eq!(c.sources[5].to_string(), "libcamera:platform/vimc.0 Sensor B");
+        assert_eq!(
+            c.sources[6],
+            SourceSpec::Libcamera(libcamera::CameraRef::Index(1))
+        );
+        assert_eq!(
+            c.sources[5].to_string(),
+            "libcamera:platform/vimc.0 Sensor B"
+        );
         let back: Config = ron::from_str(&ron::to_string(&c).unwrap()).unwrap();
         assert_eq!(back, c);
         let e = ron::from_str::<Config>(r#"(sources: ["usb:3"])"#).unwrap_err();

@@ -125,7 +125,7 @@ if [ -n "$libcamera_so" ]; then
   # libcamera's vimc IPA module with its signature (unstripped: the signature covers the
   # file; without a valid one libcamera runs it isolated through vimc_ipa_proxy, also
   # copied) and its tuning file, at the paths libcamera was built with.
-  lcdir="$(dirname "$libcamera_so")/libcamera"
+  lcdir="$(readlink -f "$(dirname "$libcamera_so")")/libcamera"  # /usr/lib/…: where libcamera looks
   mkdir -p "$root$lcdir" "$root/usr/share/libcamera/ipa"
   for f in ipa_vimc.so ipa_vimc.so.sign vimc_ipa_proxy; do
     [ -e "$lcdir/$f" ] || { echo "vm: $lcdir/$f missing (libcamera-ipa)" >&2; exit 2; }

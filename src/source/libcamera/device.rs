@@ -493,11 +493,7 @@ fn describe(cam: &Camera<'_>, id: &str) -> CameraListing {
                 formats.push(FormatListing {
                     libcamera: drm_name(pf.fourcc()),
                     fourcc: drm_to_v4l2(pf.fourcc(), pf.modifier()),
-                    sizes: f
-                        .sizes(pf)
-                        .iter()
-                        .map(|s| (s.width, s.height))
-                        .collect(),
+                    sizes: f.sizes(pf).iter().map(|s| (s.width, s.height)).collect(),
                     range: (
                         r.min.width,
                         r.min.height,
@@ -573,7 +569,10 @@ fn open_camera<'c>(
                         want.to_string().trim_end()
                     ))
                 })?;
-                if !offered.iter().any(|p| p.fourcc() == drm && p.modifier() == 0) {
+                if !offered
+                    .iter()
+                    .any(|p| p.fourcc() == drm && p.modifier() == 0)
+                {
                     return Err(neg(format!(
                         "format {} not offered (the camera offers: {}); set `format` to one \
                          of those",
@@ -592,7 +591,9 @@ fn open_camera<'c>(
                         .iter()
                         .map(|p| p.fourcc())
                         .find(|c| {
-                            offered.iter().any(|p| drm_to_v4l2(p.fourcc(), p.modifier()) == Some(*c))
+                            offered
+                                .iter()
+                                .any(|p| drm_to_v4l2(p.fourcc(), p.modifier()) == Some(*c))
                         })
                         .ok_or_else(|| {
                             neg(format!(
@@ -732,9 +733,9 @@ fn open_camera<'c>(
                 op: "map a frame buffer".into(),
                 source,
             })?;
-        let mut req = active.create_request(Some(i as u64)).ok_or_else(|| {
-            neg("libcamera could not create a request".into())
-        })?;
+        let mut req = active
+            .create_request(Some(i as u64))
+            .ok_or_else(|| neg("libcamera could not create a request".into()))?;
         req.add_buffer(&stream, mapped)
             .map_err(|e| lc_err(&device, "Request::addBuffer", e))?;
         requests.push(req);
@@ -852,14 +853,12 @@ impl BufferQueue for LcQueue {
             let meta = req.buffer::<Buf>(&self.stream).and_then(|b| {
                 guarded("FrameBuffer::metadata", || {
                     b.metadata().map(|m| {
-                        let used: Vec<usize> =
-                            m.planes().into_iter().map(|p| p.bytes_used as usize).collect();
-                        (
-                            m.status(),
-                            m.sequence(),
-                            m.timestamp(),
-                            used,
-                        )
+                        let used: Vec<usize> = m
+                            .planes()
+                            .into_iter()
+                            .map(|p| p.bytes_used as usize)
+                            .collect();
+                        (m.status(), m.sequence(), m.timestamp(), used)
                     })
                 })
                 .ok()
@@ -1017,7 +1016,12 @@ impl FrameSource for LibcameraSource {
         if self.streaming {
             return Ok(());
         }
-        let requests = self.queue.all_requests();
+        let mut requests = self.queue.all_requests();
+        for r in &mut requests {
+            // Cancelled by the last stop (or never queued): libcamera takes a request
+            // again only once it is reset.
+            r.reuse(ReuseFlag::REUSE_BUFFERS);
+        }
         let slot = self.queue.slot;
         self.queue
             .service
@@ -1070,7 +1074,11 @@ impl FrameSource for LibcameraSource {
 impl Drop for LibcameraSource {
     fn drop(&mut self) {
         if let Err(e) = self.stop() {
-            tracing::debug!("{}: stop on close: {}", self.info.device, crate::error::Chain(&e));
+            tracing::debug!(
+                "{}: stop on close: {}",
+                self.info.device,
+                crate::error::Chain(&e)
+            );
         }
         let requests = self.queue.all_requests();
         let slot = self.queue.slot;
