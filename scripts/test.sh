@@ -10,11 +10,13 @@ cargo clippy --all-targets -- -D warnings
 # The library alone, as a crate with `default-features = false` builds it (no CLI crates).
 cargo clippy --lib --no-default-features -- -D warnings
 # Every feature CI can build: `opencv` (Debian's OpenCV 4.6, for `fovea bench accuracy`) is
-# linted and compiled; the benchmark itself is not run here.
-cargo clippy --all-targets --features opencv -- -D warnings
+# linted and compiled; the benchmark itself is not run here. `libcamera` (libcamera 0.3.2
+# from bookworm-backports) is linted here and tested below: the suite is built with it, so
+# the VM run also checks the libcamera source against vimc.
+cargo clippy --all-targets --features opencv,libcamera -- -D warnings
 if cargo nextest --version >/dev/null 2>&1; then
-  cargo nextest run --no-fail-fast
+  cargo nextest run --no-fail-fast --features libcamera
 else
-  cargo test --no-fail-fast
+  cargo test --no-fail-fast --features libcamera
 fi
-cargo test --doc
+cargo test --doc --features libcamera

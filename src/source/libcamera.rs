@@ -496,4 +496,27 @@ mod tests {
         );
         assert!(select_camera(&CameraRef::Index(1), &ids).is_err());
     }
+
+    /// Through libcamera itself, on any host: a camera that is not there is `Disconnected`
+    /// (the pipeline retries), naming what libcamera lists; listing works with or without
+    /// cameras, and twice in a row (the manager thread is started again).
+    #[cfg(feature = "libcamera")]
+    #[test]
+    fn opening_a_camera_that_is_not_there_says_what_libcamera_lists() {
+        let cam = CameraRef::Id("fovea-test: no such camera".into());
+        let e = LibcameraSource::open(&cam, &super::super::CaptureConfig::default()).unwrap_err();
+        let text = e.to_string();
+        assert!(matches!(e, SourceError::Disconnected { .. }), "{text}");
+        assert!(
+            text.starts_with("libcamera:fovea-test: no such camera: disconnected: "),
+            "{text}"
+        );
+        assert!(text.contains("libcamera lists"), "{text}");
+        let first = list_cameras().unwrap();
+        let again = list_cameras().unwrap();
+        assert_eq!(
+            first.iter().map(|c| &c.id).collect::<Vec<_>>(),
+            again.iter().map(|c| &c.id).collect::<Vec<_>>()
+        );
+    }
 }
