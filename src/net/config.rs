@@ -55,11 +55,7 @@ impl NetConfig {
             message: e.to_string(),
         })?;
         set(&mut config, "listen/endpoints", endpoints)?;
-        set(
-            &mut config,
-            "scouting/multicast/enabled",
-            "false".to_string(),
-        )?;
+        set(&mut config, "scouting/multicast/enabled", "false".to_string())?;
         set(&mut config, "scouting/gossip/enabled", "false".to_string())?;
         Ok(config)
     }
