@@ -34,8 +34,9 @@ enum Pace {
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
-    /// v4l2:/dev/video0, v4l2:N, replay:FILE.mcap, sim:SCENE.ron or pattern:…; default the
-    /// first V4L2 capture device, or the bundled recording when there is none.
+    /// v4l2:/dev/video0, v4l2:N, libcamera:ID, replay:FILE.mcap, sim:SCENE.ron or
+    /// pattern:…; default the first V4L2 capture device, or the bundled recording when
+    /// there is none.
     #[arg(long)]
     source: Option<SourceSpec>,
     /// Calibration (RON); default the one a replayed recording names (beside the
@@ -244,7 +245,7 @@ pub fn run(args: RunArgs) -> Result<()> {
         builder = builder.attention(config, view);
     }
     // A recording or scene as fast as possible: process every frame rather than drop.
-    if matches!(args.pace, Pace::Fast) && !matches!(source, SourceSpec::V4l2(_)) {
+    if matches!(args.pace, Pace::Fast) && !source.is_camera() {
         builder = builder.lossless(true);
     }
     if let Some(path) = &args.record {
