@@ -416,3 +416,39 @@ fn status_and_statistics_arrive_as_json() {
         .any(|v| v["status"] == "stopped");
     assert!(stopped, "a 'stopped' status at the end");
 }
+
+/// With `ros` in the network section, the camera's sink also publishes every view as a
+/// ROS 2 image on rmw_zenoh's data key (the encoding itself: tests/net_ros.rs).
+#[test]
+fn with_ros_the_sink_also_publishes_each_view_as_a_ros_image() {
+    let (session, endpoint) = publisher_session(false);
+    let calib = calibration();
+    let mut net = NetCamera::declare(
+        &session,
+        "cam",
+        &calib,
+        &views(),
+        Clock::Synthetic,
+        options(0),
+    )
+    .unwrap();
+    let ros = fovea::net::ros::RosConfig::default();
+    let key = fovea::net::ros::topic_key(
+        ros.domain_id,
+        &fovea::net::ros::topic_name(&ros, "cam", "fovea"),
+    );
+    net.set_ros(Some(ros));
+    let peer = client(&endpoint, false);
+    let sub = peer.declare_subscriber(key.as_str()).wait().unwrap();
+    let pipeline = start(&net, views(), "GREY:320x240@100", Duration::from_millis(10));
+    let sample = sub
+        .recv_timeout(WAIT)
+        .unwrap()
+        .unwrap_or_else(|| panic!("no ROS image on {key}"));
+    let bytes = sample.payload().to_bytes();
+    // CDR little-endian encapsulation, then the header; the 64×64 mono8 pixels at the end.
+    assert_eq!(&bytes[..4], &[0, 1, 0, 0]);
+    assert!(bytes.len() >= 64 * 64, "{} bytes", bytes.len());
+    assert!(sample.attachment().is_some(), "rmw_zenoh's attachment");
+    pipeline.stop();
+}

@@ -114,6 +114,7 @@ const LIBCAMERA_CHECKS: &[&str] = &[
     "guest_libcamera_negotiation_and_errors",
     "guest_libcamera_stop_start_and_reopen",
     "guest_libcamera_run_end_to_end",
+    "guest_libcamera_record_and_daemon_config",
 ];
 
 #[test]
@@ -1616,4 +1617,44 @@ fn guest_libcamera_run_end_to_end() {
         serde_json::from_str(&json).unwrap_or_else(|e| panic!("stats JSON: {e}: {json}"));
     assert_eq!(u(&stats, "frames_in"), 5, "{stats}");
     assert!(u(&stats, "frames_out") >= 1, "{stats}");
+}
+
+/// `fovea record --source libcamera:<id>` writes a recording that replays with the
+/// frames asked for, and a daemon config naming the camera passes `fovea daemon --check`.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_record_and_daemon_config() {
+    let spec = format!("libcamera:{}", lc::vimc_id());
+    let path = "/tmp/vimc.mcap";
+    let (_, err) = run_fovea(&[
+        "record", "--source", &spec, "--width", "320", "--height", "240", "--frames", "3", "-o",
+        path,
+    ]);
+    eprintln!("{err}");
+    let mut replay = ReplaySource::open(Path::new(path), ReplayOptions::default()).unwrap();
+    let info = replay.stream().clone();
+    assert_eq!(
+        (info.format.width, info.format.height),
+        (320, 240),
+        "{info:?}"
+    );
+    let pool = FramePool::new(2);
+    let mut n = 0;
+    while replay.next_frame(&pool, Duration::from_secs(5)).is_ok() {
+        n += 1;
+    }
+    assert_eq!(n, 3);
+    let cfg = "/tmp/fovea-libcamera.ron";
+    std::fs::write(
+        cfg,
+        format!(
+            "DaemonConfig(cameras: [(name: \"head\", source: {spec:?}, \
+             calibration: \"/work/calib/example-waf.ron\")])\n"
+        ),
+    )
+    .unwrap();
+    let (out, err) = run_fovea(&["daemon", "--config", cfg, "--check"]);
+    assert!(out.contains("valid: 1 camera(s)"), "{out}\n{err}");
+    assert!(out.contains("head: libcamera:"), "{out}\n{err}");
 }

@@ -207,6 +207,7 @@ pub struct Daemon {
 struct NetCtx<'a> {
     session: &'a zenoh::Session,
     publish: &'a crate::net::PublishOptions,
+    ros: Option<&'a crate::net::ros::RosConfig>,
 }
 
 /// Declare (once) and configure a camera's publishing before its pipeline starts.
@@ -214,10 +215,11 @@ struct NetCtx<'a> {
 fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
     let Some(ctx) = net else { return };
     let clock = crate::net::sink::clock_of(&cam.checked.config.source);
-    match &cam.net {
+    match &mut cam.net {
         Some(n) => {
             n.configure(&cam.checked.calibration, &cam.checked.views);
             n.set_clock(clock);
+            n.set_ros(ctx.ros.cloned());
         }
         None => match crate::net::NetCamera::declare(
             ctx.session,
@@ -227,12 +229,18 @@ fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
             clock,
             ctx.publish.clone(),
         ) {
-            Ok(n) => {
+            Ok(mut n) => {
                 tracing::info!(
-                    "camera {}: publishing on fovea/{}/… (info, view/*, stats, status)",
+                    "camera {}: publishing on fovea/{}/… (info, view/*, stats, status){}",
                     cam.name(),
-                    cam.name()
+                    cam.name(),
+                    if ctx.ros.is_some() {
+                        ", and each view as a ROS 2 image"
+                    } else {
+                        ""
+                    }
                 );
+                n.set_ros(ctx.ros.cloned());
                 cam.net = Some(n);
             }
             Err(e) => tracing::error!(
@@ -396,6 +404,12 @@ impl Daemon {
             let net = self.session.as_ref().map(|session| NetCtx {
                 session,
                 publish: &self.config.config.publish,
+                ros: self
+                    .config
+                    .config
+                    .network
+                    .as_ref()
+                    .and_then(|n| n.ros.as_ref()),
             });
             for cam in &mut self.cameras {
                 #[cfg(feature = "zenoh")]

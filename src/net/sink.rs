@@ -150,7 +150,8 @@ pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
 /// The clock a source's timestamps are on.
 pub fn clock_of(source: &SourceSpec) -> Clock {
     match source {
-        SourceSpec::V4l2(_) => Clock::Monotonic,
+        // libcamera stamps frames with the kernel buffer's CLOCK_MONOTONIC too.
+        SourceSpec::V4l2(_) | SourceSpec::Libcamera(_) => Clock::Monotonic,
         SourceSpec::Replay(_) => Clock::Recording,
         SourceSpec::Sim(_) | SourceSpec::Pattern(_) => Clock::Synthetic,
     }
@@ -275,6 +276,8 @@ pub struct NetCamera {
     shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
     stats: Publisher<'static>,
     _info: Queryable<()>,
+    /// Also publish each view as a ROS 2 image ([`super::ros`]).
+    ros: Option<super::ros::RosConfig>,
 }
 
 fn declare_publisher(
@@ -367,7 +370,14 @@ impl NetCamera {
             shm,
             stats,
             _info: info,
+            ros: None,
         })
+    }
+
+    /// Also publish every view as a ROS 2 `sensor_msgs/msg/Image` in rmw_zenoh's scheme
+    /// (the `ros` part of the network section), from the next pipeline on.
+    pub fn set_ros(&mut self, ros: Option<super::ros::RosConfig>) {
+        self.ros = ros;
     }
 
     /// A sink for the camera's next pipeline.
@@ -383,6 +393,7 @@ impl NetCamera {
             attention: None,
             calibration_hash: lock(&self.state).current.calibration_hash,
             counts: Counts::default(),
+            ros: self.ros.clone(),
         }
     }
 
@@ -438,6 +449,8 @@ struct ViewPub {
     publisher: Publisher<'static>,
     spec: Arc<ViewSpec>,
     hash: u64,
+    /// Its ROS 2 topic, when the network section asks for one.
+    ros: Option<super::ros::RosPublisher>,
 }
 
 /// Publishes a camera's views, status and attention output (see the module docs). Made
@@ -453,6 +466,7 @@ pub struct ZenohSink {
     attention: Option<Publisher<'static>>,
     calibration_hash: u64,
     counts: Counts,
+    ros: Option<super::ros::RosConfig>,
 }
 
 /// A status change as JSON (`{"status": "streaming", …}`).
@@ -499,12 +513,26 @@ impl ZenohSink {
                 Encoding::APPLICATION_OCTET_STREAM,
             )
             .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
+            // A ROS topic that cannot be declared costs the ROS side only.
+            let ros = self.ros.as_ref().and_then(|cfg| {
+                super::ros::RosPublisher::declare(&self.session, cfg, &self.camera, &frame.view)
+                    .inspect_err(|e| {
+                        tracing::warn!(
+                            "camera {}: view {}: no ROS 2 topic: {}",
+                            self.camera,
+                            frame.view,
+                            crate::error::Chain(e)
+                        );
+                    })
+                    .ok()
+            });
             self.views.insert(
                 frame.view.clone(),
                 ViewPub {
                     publisher,
                     hash: view_hash(&frame.spec),
                     spec: frame.spec.clone(),
+                    ros,
                 },
             );
         }
@@ -582,15 +610,17 @@ impl ZenohSink {
             v.extend_from_slice(pixels);
             ZBytes::from(v)
         });
-        // ROS 2 call site (issue 13, netsec's `ros::RosPublisher::put(&self, view)`): when
-        // `NetConfig.ros` is Some, the daemon's RosPublisher for this view goes here once
-        // it is in main.
+        let ros = vp.ros.as_ref().map(|r| r.put(frame));
         match vp.publisher.put(payload).wait() {
             Ok(()) => self.counts.views += 1,
             Err(e) => {
                 let key = vp.publisher.key_expr().to_string();
                 self.put_error(&key, &e);
             }
+        }
+        if let Some(Err(e)) = ros {
+            let key = format!("ROS 2 topic of view {}", frame.view);
+            self.put_error(&key, &crate::error::Chain(&e));
         }
         Ok(())
     }
