@@ -1627,9 +1627,13 @@ fn guest_libcamera_run_end_to_end() {
 fn guest_libcamera_record_and_daemon_config() {
     let spec = format!("libcamera:{}", lc::vimc_id());
     let path = "/tmp/vimc.mcap";
+    // vimc under TCG takes seconds per frame at first: a patient disconnect rule, as the
+    // other libcamera checks use.
+    let capture = "/tmp/vimc-capture.ron";
+    std::fs::write(capture, "CaptureConfig(disconnect_after_ms: 30000)\n").unwrap();
     let (_, err) = run_fovea(&[
-        "record", "--source", &spec, "--width", "320", "--height", "240", "--frames", "3", "-o",
-        path,
+        "record", "--source", &spec, "--config", capture, "--width", "320", "--height", "240",
+        "--frames", "3", "-o", path,
     ]);
     eprintln!("{err}");
     let mut replay = ReplaySource::open(Path::new(path), ReplayOptions::default()).unwrap();

@@ -15,8 +15,9 @@ use std::sync::Arc;
 
 #[derive(Debug, Args)]
 pub struct RecordArgs {
-    /// Where frames come from: v4l2:/dev/video0, v4l2:0, replay:FILE.mcap, or
-    /// pattern:FOURCC:WxH@FPS[:drop=N] (a synthetic test pattern).
+    /// Where frames come from: v4l2:/dev/video0, v4l2:0, libcamera:<id or index> (feature
+    /// `libcamera`), replay:FILE.mcap, or pattern:FOURCC:WxH@FPS[:drop=N] (a synthetic test
+    /// pattern).
     #[arg(long)]
     source: SourceSpec,
     /// Stop after this many frames.
