@@ -399,6 +399,9 @@ impl ProcessCtx {
         // Hand out every view, costliest first.
         let mut pending = 0usize;
         let mut ok = 0usize;
+        // In low-latency mode the first (costliest) job stays on this thread, which has
+        // just handled the frame; the polling workers take the others at once.
+        let mut local: Option<Job> = None;
         let set = state.set.clone();
         // The attention stage's view first (its stage then runs while the rest render),
         // the others costliest first.
@@ -439,6 +442,10 @@ impl ProcessCtx {
                 src: input.clone(),
                 slot,
             };
+            if self.low_latency && self.workers > 0 && local.is_none() {
+                local = Some(job);
+                continue;
+            }
             match jobs_tx.try_send(Work::Render(job)) {
                 Ok(()) => pending += 1,
                 // Cannot happen (the channel holds MAX_VIEWS jobs and the wake-ups and is
@@ -458,6 +465,13 @@ impl ProcessCtx {
         // theirs; the attention stage as soon as its view is published (while the workers
         // render the rest).
         let mut attended = None;
+        if let Some(job) = local.take() {
+            let done = run_job(job);
+            if self.finish_view(state, done, at) {
+                ok += 1;
+            }
+            attended = self.attend(state, &frame);
+        }
         while pending > 0 {
             let done = match done_rx.try_recv() {
                 Ok(done) => done,
