@@ -16,34 +16,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-const SETUP: &str = "scripts/setup-python.sh";
 const WAIT: Duration = Duration::from_secs(60);
-
-fn venv_python() -> PathBuf {
-    let py = match std::env::var_os("FOVEA_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .parent()
-            .expect("the target directory")
-            .join("py-venv/bin/python"),
-    };
-    assert!(
-        py.exists(),
-        "{} not found: run {SETUP} (it builds the venv this test needs; or set FOVEA_PYTHON)",
-        py.display()
-    );
-    let check = Command::new(&py)
-        .args(["-c", "import zenoh"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run {SETUP}", py.display()));
-    assert!(
-        check.status.success(),
-        "{} lacks eclipse-zenoh (tests/python/requirements.txt): run {SETUP}\n{}",
-        py.display(),
-        String::from_utf8_lossy(&check.stderr)
-    );
-    py
-}
 
 /// A port nothing listens on now (bound and released).
 fn free_port() -> u16 {
@@ -83,7 +56,7 @@ const VIEWS: &str = "ViewConfig(views: [(kind: Fovea(size: Some(48))), \
 
 #[test]
 fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
-    let py = venv_python();
+    let py = common::venv_python("zenoh", "eclipse-zenoh");
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path();
     let recording = repo("recordings/sim-waf-checkerboard-640x480.mcap");

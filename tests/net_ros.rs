@@ -13,6 +13,8 @@
 #![cfg(feature = "zenoh")]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use fovea::net::config::NetConfig;
 use fovea::net::ros::{self, RosConfig, RosPublisher};
 use fovea::pipeline::ViewFrame;
@@ -23,35 +25,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use zenoh::Wait;
 
-const SETUP: &str = "scripts/setup-python.sh";
 /// sensor_msgs/msg/Image's RIHS01 hash (also what rosbags computes, checked below).
 const HASH: &str = "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47";
-
-fn venv_python() -> PathBuf {
-    let py = match std::env::var_os("FOVEA_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .parent()
-            .expect("the target directory")
-            .join("py-venv/bin/python"),
-    };
-    assert!(
-        py.exists(),
-        "{} not found: run {SETUP} (it builds the venv this test needs; or set FOVEA_PYTHON)",
-        py.display()
-    );
-    let check = Command::new(&py)
-        .args(["-c", "import rosbags.typesys"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run {SETUP}", py.display()));
-    assert!(
-        check.status.success(),
-        "{} lacks rosbags (tests/python/requirements.txt): run {SETUP}\n{}",
-        py.display(),
-        String::from_utf8_lossy(&check.stderr)
-    );
-    py
-}
 
 fn frame(view: &str, seq: u64, w: usize, h: usize, kind: PixelKind, unix_ns: u64) -> ViewFrame {
     let n = kind.len(w as u32, h as u32);
@@ -76,7 +51,7 @@ fn hex(b: &[u8]) -> String {
 
 #[test]
 fn rosbags_decodes_the_image_messages_and_computes_the_same_type_hash() {
-    let py = venv_python();
+    let py = common::venv_python("rosbags.typesys", "rosbags");
     let dir = tempfile::tempdir().unwrap();
     // Odd sizes and frame ids, so every alignment rule is exercised.
     let frames = [

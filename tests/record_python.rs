@@ -9,6 +9,8 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod common;
+
 use fovea::frame::{decode_into, FramePool, PixelFormat, PixelKind};
 use fovea::record::{Recorder, RecorderOptions, RecordingReader};
 use fovea::source::pattern::{PatternSource, PatternSpec};
@@ -17,39 +19,12 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-const SETUP: &str = "scripts/setup-python.sh";
-
-/// The interpreter with the packages, or a panic that says how to get it.
-fn venv_python() -> PathBuf {
-    let py = match std::env::var_os("FOVEA_PYTHON") {
-        Some(p) => PathBuf::from(p),
-        None => Path::new(env!("CARGO_TARGET_TMPDIR"))
-            .parent()
-            .expect("the target directory")
-            .join("py-venv/bin/python"),
-    };
-    assert!(
-        py.exists(),
-        "{} not found: run {SETUP} (it builds the venv this test needs; or set FOVEA_PYTHON)",
-        py.display()
-    );
-    let check = Command::new(&py)
-        .args(["-c", "import mcap, mcap_protobuf, PIL"])
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run {SETUP}", py.display()));
-    assert!(
-        check.status.success(),
-        "{} lacks the packages of tests/python/requirements.txt (mcap, mcap-protobuf-support, \
-         Pillow): run {SETUP}\n{}",
-        py.display(),
-        String::from_utf8_lossy(&check.stderr)
-    );
-    py
-}
-
 #[test]
 fn the_pypi_mcap_reader_decodes_our_recordings_to_the_same_frames() {
-    let py = venv_python();
+    let py = common::venv_python(
+        "mcap, mcap_protobuf, PIL",
+        "mcap, mcap-protobuf-support, Pillow",
+    );
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("record_python");
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();

@@ -146,10 +146,11 @@ pub struct CaseResult {
     /// Median angle between the attention point and the patch's centre over the
     /// detections, degrees.
     pub median_error_deg: Option<f64>,
-    /// Over the detections: median |event flow − the patch's true motion| per frame,
+    /// Over the detections: median |event flow − the patch's true residual motion| per
+    /// frame (its motion minus what the camera's own roll and forward motion move it by),
     /// degrees on the sphere (θ and sin θ · φ).
     pub median_flow_error_deg: Option<f64>,
-    /// The patch's median true motion per frame over the same frames, degrees.
+    /// The patch's median true residual motion per frame over the same frames, degrees.
     pub median_true_flow_deg: Option<f64>,
     /// Over the detections where the patch moved in φ: the fraction whose event flow in φ
     /// has the sign of the true motion.
@@ -321,10 +322,12 @@ pub fn run_case(
         let frame = sim.render(i);
         let truth = frame.objects.first().copied().flatten();
         let last = std::mem::replace(&mut before, truth);
+        let mut true_scale = 0.0;
         if i > 0 && motion == CameraMotion::Forward {
             let before = config.distance - (i - 1) as f64 * config.forward_per_frame;
             let after = before - config.forward_per_frame;
-            true_scale_sum += (before / after).ln();
+            true_scale = (before / after).ln();
+            true_scale_sum += true_scale;
         }
         let src = crate::remap::ImageRef::packed(&frame.gray, w, h, PixelKind::Gray8)?;
         for ((stage, plan, _), track) in stages.iter_mut().zip(tracks.iter_mut()) {
@@ -355,7 +358,15 @@ pub fn run_case(
                         r.first_detection.get_or_insert(i);
                         track.errors.push(err.to_degrees());
                         if let (Some(p), Some(e)) = (last, result.events.first()) {
-                            let (dt, dp) = (o.theta - p.theta, wrap_pi(o.phi - p.phi));
+                            // The event's flow is what is left after the ego-motion: the
+                            // patch's motion minus what the camera's own roll (a uniform
+                            // Δφ) and forward motion (a uniform shift of ln tan θ, i.e.
+                            // dθ = s · sin θ cos θ) move it by.
+                            let ego_dt = true_scale * o.theta.sin() * o.theta.cos();
+                            let (dt, dp) = (
+                                o.theta - p.theta - ego_dt,
+                                wrap_pi(o.phi - p.phi - true_dphi),
+                            );
                             let s = o.theta.sin();
                             let (et, ep) = (e.flow_theta - dt, e.flow_phi - dp);
                             track.flow_errors.push(et.hypot(s * ep).to_degrees());

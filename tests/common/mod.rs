@@ -48,3 +48,36 @@ impl Run for Command {
         err
     }
 }
+
+/// What to run to get the tests' Python venv.
+pub const PYTHON_SETUP: &str = "scripts/setup-python.sh";
+
+/// The test venv's interpreter (`target/py-venv`, built by `scripts/setup-python.sh`; or
+/// `$FOVEA_PYTHON`), checked to run `import {modules}`: a test that needs it fails, with
+/// what to run, when it or `packages` (named for the message) is missing.
+pub fn venv_python(modules: &str, packages: &str) -> PathBuf {
+    let py = match std::env::var_os("FOVEA_PYTHON") {
+        Some(p) => PathBuf::from(p),
+        None => Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .parent()
+            .expect("the target directory")
+            .join("py-venv/bin/python"),
+    };
+    assert!(
+        py.exists(),
+        "{} not found: run {PYTHON_SETUP} (it builds the venv this test needs; or set \
+         FOVEA_PYTHON)",
+        py.display()
+    );
+    let check = std::process::Command::new(&py)
+        .args(["-c", &format!("import {modules}")])
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}; run {PYTHON_SETUP}", py.display()));
+    assert!(
+        check.status.success(),
+        "{} lacks {packages} (tests/python/requirements.txt): run {PYTHON_SETUP}\n{}",
+        py.display(),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    py
+}
