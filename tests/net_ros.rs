@@ -19,7 +19,6 @@ use fovea::net::config::NetConfig;
 use fovea::net::ros::{self, RosConfig, RosPublisher};
 use fovea::pipeline::ViewFrame;
 use fovea::remap::{Image, PixelKind};
-use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};

@@ -15,7 +15,7 @@ use fovea::frame::{decode_into, FramePool, PixelFormat, PixelKind};
 use fovea::record::{Recorder, RecorderOptions, RecordingReader};
 use fovea::source::pattern::{PatternSource, PatternSpec};
 use fovea::source::FrameSource;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
