@@ -161,18 +161,7 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
     let fovea_pub = RosPublisher::declare(&daemon, &cfg, "head", "fovea").unwrap();
     let para_pub = RosPublisher::declare(&daemon, &cfg, "head", "para").unwrap();
 
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", "\"peer\"").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
-        .unwrap();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    config
-        .insert_json5("scouting/gossip/enabled", "false")
-        .unwrap();
+    let config = fovea::net::subscriber_config(&format!("tcp/127.0.0.1:{port}"), false).unwrap();
     let ros_side = zenoh::open(config).wait().unwrap();
 
     // rmw_zenoh's data key: <domain>/<fully qualified topic>/<DDS type>/<type hash>.

@@ -14,7 +14,9 @@ use common::*;
 use fovea::calib::Calibration;
 use fovea::frame::{Frame, FramePool};
 use fovea::net::config::NetConfig;
-use fovea::net::{open_session, Clock, NetCamera, PublishOptions, ViewHeader};
+use fovea::net::{
+    loopback_locator, open_session, subscriber_config, Clock, NetCamera, PublishOptions, ViewHeader,
+};
 use fovea::pipeline::{Pipeline, Stats};
 use fovea::source::pattern::{PatternSource, PatternSpec};
 use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
@@ -91,35 +93,15 @@ fn publisher_session(shm: bool) -> (zenoh::Session, String) {
             .unwrap();
     }
     let session = open_session(config).unwrap();
-    let endpoint = session
-        .info()
-        .locators()
-        .wait()
-        .into_iter()
-        .map(|l| l.to_string())
-        .find(|l| l.starts_with("tcp/127.0.0.1:"))
-        .expect("a loopback locator");
+    let endpoint = loopback_locator(&session).expect("a loopback locator");
     (session, endpoint)
 }
 
 /// A subscriber's session connected to `endpoint`.
 fn client(endpoint: &str, shm: bool) -> zenoh::Session {
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", "\"peer\"").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
-        .unwrap();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    config
-        .insert_json5(
-            "transport/shared_memory/enabled",
-            if shm { "true" } else { "false" },
-        )
-        .unwrap();
-    zenoh::open(config).wait().unwrap()
+    zenoh::open(subscriber_config(endpoint, shm).unwrap())
+        .wait()
+        .unwrap()
 }
 
 fn start(net: &NetCamera, views: ViewConfig, spec: &str, every: Duration) -> Pipeline {

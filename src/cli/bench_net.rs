@@ -17,7 +17,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
-use fovea::net::{open_session, Clock, NetCamera, PublishOptions, ViewHeader};
+use fovea::net::{
+    loopback_locator, open_session, subscriber_config, Clock, NetCamera, PublishOptions, ViewHeader,
+};
 use fovea::pipeline::{Event, Pipeline};
 use fovea::remap::PixelKind;
 use fovea::source::replay::Pacing;
@@ -144,24 +146,6 @@ fn record(seen: &Mutex<Seen>, view: &str, published_unix_ns: u64) {
     }
 }
 
-fn subscriber_config(endpoint: &str, shm: bool) -> Result<zenoh::Config> {
-    let mut c = zenoh::Config::default();
-    let set = |c: &mut zenoh::Config, k: &str, v: &str| {
-        c.insert_json5(k, v)
-            .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))
-    };
-    set(&mut c, "mode", "\"peer\"")?;
-    set(&mut c, "connect/endpoints", &format!("[\"{endpoint}\"]"))?;
-    set(&mut c, "listen/endpoints", "[]")?;
-    set(&mut c, "scouting/multicast/enabled", "false")?;
-    set(
-        &mut c,
-        "transport/shared_memory/enabled",
-        if shm { "true" } else { "false" },
-    )?;
-    Ok(c)
-}
-
 fn one_run(
     input: &str,
     calib: &Calibration,
@@ -209,13 +193,7 @@ fn one_run(
                     .map_err(|e| anyhow::anyhow!("{e}"))?;
             }
             let session = open_session(config)?;
-            let endpoint = session
-                .info()
-                .locators()
-                .wait()
-                .into_iter()
-                .map(|l| l.to_string())
-                .find(|l| l.starts_with("tcp/127.0.0.1:"))
+            let endpoint = loopback_locator(&session)
                 .context("the publisher's session has no loopback locator")?;
             let camera = NetCamera::declare(
                 &session,

@@ -17,4 +17,7 @@ pub mod ros;
 pub mod sink;
 
 pub use header::{Clock, HeaderError, ViewHeader};
-pub use sink::{open_session, NetCamera, NetError, PublishOptions, ZenohSink};
+pub use sink::{
+    loopback_locator, open_session, subscriber_config, NetCamera, NetError, PublishOptions,
+    ZenohSink,
+};

@@ -147,6 +147,41 @@ pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
         .map_err(|e| NetError::Session(e.to_string()))
 }
 
+/// A subscriber's configuration on the daemon's host: peer mode, connected to
+/// `endpoint` only, listening nowhere, no scouting; shared memory on or off. (What the
+/// benchmark, the tests and any local Rust client use; a remote one adds its TLS.)
+pub fn subscriber_config(endpoint: &str, shm: bool) -> Result<zenoh::Config, NetError> {
+    let mut c = zenoh::Config::default();
+    let connect = format!("[\"{endpoint}\"]");
+    for (key, value) in [
+        ("mode", "\"peer\""),
+        ("connect/endpoints", connect.as_str()),
+        ("listen/endpoints", "[]"),
+        ("scouting/multicast/enabled", "false"),
+        ("scouting/gossip/enabled", "false"),
+        (
+            "transport/shared_memory/enabled",
+            if shm { "true" } else { "false" },
+        ),
+    ] {
+        c.insert_json5(key, value)
+            .map_err(|e| NetError::Session(format!("{key}: {e}")))?;
+    }
+    Ok(c)
+}
+
+/// The `tcp/127.0.0.1:PORT` locator a session listens on (the port Zenoh chose for a
+/// `tcp/127.0.0.1:0` endpoint), if any.
+pub fn loopback_locator(session: &Session) -> Option<String> {
+    session
+        .info()
+        .locators()
+        .wait()
+        .into_iter()
+        .map(|l| l.to_string())
+        .find(|l| l.starts_with("tcp/127.0.0.1:"))
+}
+
 /// The clock a source's timestamps are on.
 pub fn clock_of(source: &SourceSpec) -> Clock {
     match source {
