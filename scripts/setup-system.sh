@@ -13,7 +13,7 @@ PACKAGES=(
   libopencv-dev clang  # feature `opencv` (with libclang-dev): bench accuracy times cv::remap (OpenCV 4.6)
   opencv-doc        # OpenCV's sample chessboard photographs (examples/data/left01.jpg…): tests/calib_detect.rs, bench detect
   # tests/v4l2_vivid.rs (tests/vm/): a tiny VM with the kernel's vivid capture driver.
-  qemu-system-x86   # runs it (TCG)
+  # qemu-system-x86 runs it (TCG): added below, from the suite of the installed qemu-utils
   linux-image-amd64 # its kernel, and the vivid module with its dependencies
   busybox-static    # its userland (/init)
   v4l-utils         # v4l2-ctl in the guest: sets and reads back controls
@@ -47,11 +47,24 @@ for img in /boot/vmlinuz-*; do
   installed "$h" || missing+=("$h")
 done
 missing_bpo=()
+# qemu-system-x86 must come from the same suite as qemu-utils when that is installed: some
+# machines carry qemu-utils 10 from bookworm-backports, which Breaks bookworm's qemu 7.2
+# (`qemu-utils : Breaks: qemu-system-common (< 1:8.0+dfsg-5~)`). Backports' qemu-system-x86
+# also needs backports' qemu-system-common/-data and seabios, so it is installed by a second
+# `apt-get install -t bookworm-backports`, which prefers that suite for its dependencies.
+qemu_bpo=()
+if ! installed qemu-system-x86; then
+  if installed qemu-utils && dpkg-query -W -f='${Version}' qemu-utils | grep -q '~bpo'; then
+    qemu_bpo+=(qemu-system-x86)
+  else
+    missing+=(qemu-system-x86)
+  fi
+fi
 for p in "${BACKPORTS[@]}"; do
   { installed "$p" && version_at_least "$p" "$BACKPORTS_MIN"; } || missing_bpo+=("$p/bookworm-backports")
 done
-total=$(( ${#PACKAGES[@]} + ${#BACKPORTS[@]} ))
-if [ ${#missing[@]} -eq 0 ] && [ ${#missing_bpo[@]} -eq 0 ]; then
+total=$(( ${#PACKAGES[@]} + ${#BACKPORTS[@]} + 1 ))
+if [ ${#missing[@]} -eq 0 ] && [ ${#missing_bpo[@]} -eq 0 ] && [ ${#qemu_bpo[@]} -eq 0 ]; then
   echo "setup-system: all $total packages present"
   exit 0
 fi
@@ -60,7 +73,7 @@ if [ "$(id -u)" -ne 0 ]; then
   exit 1
 fi
 export DEBIAN_FRONTEND=noninteractive
-if [ ${#missing_bpo[@]} -gt 0 ] \
+if { [ ${#missing_bpo[@]} -gt 0 ] || [ ${#qemu_bpo[@]} -gt 0 ]; } \
   && ! grep -rqs 'bookworm-backports' /etc/apt/sources.list /etc/apt/sources.list.d/; then
   echo "setup-system: adding the bookworm-backports suite"
   cat > /etc/apt/sources.list.d/bookworm-backports.sources <<'SRC'
@@ -71,6 +84,24 @@ Components: main
 Signed-By: /usr/share/keyrings/debian-archive-keyring.gpg
 SRC
 fi
-echo "setup-system: installing ${missing[*]} ${missing_bpo[*]}"
+echo "setup-system: installing ${missing[*]} ${missing_bpo[*]} ${qemu_bpo[*]}"
 apt-get update -q
-apt-get install -y -q --no-install-recommends "${missing[@]}" "${missing_bpo[@]}"
+if [ $(( ${#missing[@]} + ${#missing_bpo[@]} )) -gt 0 ]; then
+  apt-get install -y -q --no-install-recommends "${missing[@]}" "${missing_bpo[@]}"
+fi
+if [ ${#qemu_bpo[@]} -gt 0 ]; then
+  echo "setup-system: qemu-utils is from bookworm-backports; qemu-system-x86 from there too"
+  apt-get install -y -q --no-install-recommends -t bookworm-backports "${qemu_bpo[@]}"
+fi
+# A kernel image installed just now (linux-image-amd64 on a bare machine) needs its headers
+# too (the vimc build): a second pass over /boot.
+late_headers=()
+for img in /boot/vmlinuz-*; do
+  [ -e "$img" ] || continue
+  h="linux-headers-${img#/boot/vmlinuz-}"
+  installed "$h" || late_headers+=("$h")
+done
+if [ ${#late_headers[@]} -gt 0 ]; then
+  echo "setup-system: installing ${late_headers[*]} (for the kernel installed above)"
+  apt-get install -y -q --no-install-recommends "${late_headers[@]}"
+fi
