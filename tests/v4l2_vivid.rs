@@ -115,6 +115,8 @@ const LIBCAMERA_CHECKS: &[&str] = &[
     "guest_libcamera_stop_start_and_reopen",
     "guest_libcamera_run_end_to_end",
     "guest_libcamera_record_and_daemon_config",
+    "guest_libcamera_calibrate_from_the_camera",
+    "guest_libcamera_unplug_is_disconnected_and_replug_reopens",
 ];
 
 #[test]
@@ -1661,4 +1663,159 @@ fn guest_libcamera_record_and_daemon_config() {
     let (out, err) = run_fovea(&["daemon", "--config", cfg, "--check"]);
     assert!(out.contains("valid: 1 camera(s)"), "{out}\n{err}");
     assert!(out.contains("head: libcamera:"), "{out}\n{err}");
+}
+
+/// `fovea calibrate --source libcamera:<id>` takes its views from the camera (size and a
+/// patient disconnect rule from the capture flags it shares with `fovea record`), runs the
+/// detector on each and says exactly why it cannot fit: vimc shows colour bars, no board.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_calibrate_from_the_camera() {
+    let spec = format!("libcamera:{}", lc::vimc_id());
+    let capture = "/tmp/vimc-calibrate.ron";
+    std::fs::write(capture, "CaptureConfig(disconnect_after_ms: 30000)\n").unwrap();
+    let out = Command::new(fovea_bin())
+        .args([
+            "calibrate",
+            "--source",
+            &spec,
+            "--frames",
+            "3",
+            "--config",
+            capture,
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--target",
+            "chessboard:9x6:25",
+            "-o",
+            "/tmp/vimc-calib.ron",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .expect("running fovea calibrate");
+    let err = String::from_utf8_lossy(&out.stderr);
+    eprintln!("{err}");
+    assert!(!out.status.success(), "calibrated colour bars?\n{err}");
+    // Three views captured and decoded, each one's detector verdict printed, then the fit's.
+    for i in 0..3 {
+        assert!(err.contains(&format!("no board: frame {i}")), "{err}");
+    }
+    assert!(
+        err.contains("the board was found in none of the 3 views"),
+        "{err}"
+    );
+    assert!(!err.contains("disconnected"), "{err}");
+    assert!(
+        !Path::new("/tmp/vimc-calib.ron").exists(),
+        "a file written for no fit"
+    );
+}
+
+/// Unplugging the camera: vimc's platform device is unbound from its driver (what a
+/// removed USB/CSI device does to its media and video nodes) while the source streams.
+/// The source reports `Disconnected` at its next timeout (its device nodes are gone), and
+/// stopping and dropping it neither hang nor abort the process (libcamera 0.3 aborts in
+/// `Camera::stop` on a camera whose device vanished without a udev event, as here: the
+/// source leaves such a camera running). This process cannot open that camera again (it
+/// says why); once the device is bound again, a new process captures from it.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
+    let driver = Path::new("/sys/bus/platform/drivers/vimc");
+    let dev = std::fs::read_dir(driver)
+        .unwrap_or_else(|e| panic!("{}: {e}", driver.display()))
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .find(|n| n.starts_with("vimc"))
+        .expect("vimc's platform device under its driver");
+    let id = lc::vimc_id();
+    let mut cfg = lc::cfg(160, 120, &[]);
+    cfg.disconnect_after_ms = 20_000;
+    let mut src = lc::open(&cfg);
+    src.start().unwrap();
+    assert_eq!(lc::capture(&mut src, 1).len(), 1);
+    std::fs::write(driver.join("unbind"), &dev).expect("unbinding vimc");
+    let unplugged = Instant::now();
+    let pool = FramePool::new(4);
+    let err = loop {
+        assert!(
+            unplugged.elapsed() < Duration::from_secs(40),
+            "no error 40 s after the unplug"
+        );
+        match src.next_frame(&pool, Duration::from_millis(1000)) {
+            // Frames already in flight may still arrive.
+            Ok(_) | Err(SourceError::Timeout { .. }) => {}
+            Err(e) => break e,
+        }
+    };
+    let text = fovea::error::Chain(&err).to_string();
+    eprintln!(
+        "unplug → {:.1} s → {text}",
+        unplugged.elapsed().as_secs_f64()
+    );
+    assert!(matches!(err, SourceError::Disconnected { .. }), "{err:?}");
+    // Told by the device check, not by the 20 s silence rule.
+    assert!(text.contains("device is gone"), "{text}");
+    let stopped = src.stop();
+    eprintln!("stop: {stopped:?}");
+    drop(src);
+    // Replug: bind again; the new nodes get their udev entries as /init gave the first.
+    std::fs::write(driver.join("bind"), &dev).expect("binding vimc again");
+    let t = Instant::now();
+    while !std::fs::read_dir("/sys/bus/media/devices")
+        .map(|d| {
+            d.filter_map(|e| e.ok()).any(|e| {
+                std::fs::read_to_string(e.path().join("model")).is_ok_and(|m| m.contains("VIMC"))
+            })
+        })
+        .unwrap_or(false)
+    {
+        assert!(
+            t.elapsed() < Duration::from_secs(20),
+            "vimc did not come back"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    for class in ["/sys/class/video4linux", "/sys/bus/media/devices"] {
+        for e in std::fs::read_dir(class).unwrap().filter_map(|e| e.ok()) {
+            if let Ok(d) = std::fs::read_to_string(e.path().join("dev")) {
+                std::fs::write(format!("/run/udev/data/c{}", d.trim()), "I:1\n").unwrap();
+            }
+        }
+    }
+    // This process: refused, with the reason.
+    let again = LibcameraSource::open(&CameraRef::Id(id.clone()), &cfg).map(|_| ());
+    let e = again.expect_err("reopened a camera libcamera still holds");
+    let text = fovea::error::Chain(&e).to_string();
+    assert!(
+        matches!(e, SourceError::Disconnected { .. }) && text.contains("restart the process"),
+        "{text}"
+    );
+    // A new process: captures again.
+    let capture = "/tmp/vimc-replug.ron";
+    std::fs::write(capture, "CaptureConfig(disconnect_after_ms: 30000)\n").unwrap();
+    let spec = format!("libcamera:{id}");
+    run_fovea(&[
+        "record",
+        "--source",
+        &spec,
+        "--config",
+        capture,
+        "--width",
+        "160",
+        "--height",
+        "120",
+        "--frames",
+        "1",
+        "-o",
+        "/tmp/vimc-replug.mcap",
+    ]);
+    let mut replay =
+        ReplaySource::open(Path::new("/tmp/vimc-replug.mcap"), ReplayOptions::default()).unwrap();
+    assert!(replay.next_frame(&pool, Duration::from_secs(5)).is_ok());
 }

@@ -8,6 +8,7 @@
 //! for the corners); this module reads frames, shows progress, prints and writes.
 
 use super::calibrate_report;
+use super::camera_args::CameraArgs;
 use super::image_io::load_png;
 use super::{header, print_json, print_out, table};
 use anyhow::{bail, Context, Result};
@@ -48,6 +49,9 @@ pub struct CalibrateArgs {
     /// Views taken from `--source`.
     #[arg(long, value_name = "N")]
     frames: Option<u64>,
+    /// Capture settings of `--source` (as `fovea record` takes them).
+    #[command(flatten)]
+    camera: CameraArgs,
     /// The board: chessboard:COLSxROWS:SQUARE_MM (inner corners).
     #[arg(long, value_name = "SPEC", required_unless_present = "check")]
     target: Option<Chessboard>,
@@ -227,8 +231,11 @@ fn gather(args: &CalibrateArgs, board: &Chessboard) -> Result<Gathered> {
         }
     } else if let Some(spec) = &args.source {
         let frames = args.frames.unwrap_or(0);
-        let mut src = source::open(spec, &OpenOptions::default())
-            .with_context(|| format!("opening {spec}"))?;
+        let options = OpenOptions {
+            capture: args.camera.capture_config()?,
+            ..OpenOptions::default()
+        };
+        let mut src = source::open(spec, &options).with_context(|| format!("opening {spec}"))?;
         src.start().with_context(|| format!("starting {spec}"))?;
         let pool = FramePool::new(4);
         let mut decoder = Decoder::new();

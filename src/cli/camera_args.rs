@@ -1,5 +1,5 @@
-//! The camera settings `fovea record` and `fovea run` share: a capture config file and the
-//! flags that override it.
+//! The camera settings `fovea record`, `fovea run` and `fovea calibrate --source` share: a
+//! capture config file and the flags that override it.
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -7,7 +7,7 @@ use fovea::frame::FourCc;
 use fovea::source::CaptureConfig;
 use std::path::PathBuf;
 
-/// Camera settings (they apply to V4L2 sources; other sources ignore them).
+/// Camera settings (they apply to V4L2 and libcamera sources; other sources ignore them).
 #[derive(Debug, Clone, Args)]
 pub struct CameraArgs {
     /// Capture settings (RON, `CaptureConfig`): format, size, fps, buffers, controls.

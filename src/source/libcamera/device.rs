@@ -213,6 +213,8 @@ enum Event {
 
 struct Opened {
     slot: u64,
+    /// The char devices the camera runs on (libcamera's `SystemDevices`).
+    devices: Vec<u64>,
     info: StreamInfo,
     stream: Stream,
     requests: Vec<Request>,
@@ -245,6 +247,65 @@ enum Cmd {
         requests: Vec<Request>,
         reply: Sender<()>,
     },
+}
+
+/// The service pinned for the rest of the process once a camera had to be left running
+/// (see [`unplugged`]): its CameraManager must never be destroyed nor a second one made.
+static PINNED: Mutex<Option<Arc<Service>>> = Mutex::new(None);
+
+/// The device number of a `dev_t` as glibc encodes it: (major, minor).
+fn major_minor(dev: u64) -> (u64, u64) {
+    (
+        ((dev >> 32) & 0xffff_f000) | ((dev >> 8) & 0xfff),
+        ((dev >> 12) & 0xffff_ff00) | (dev & 0xff),
+    )
+}
+
+/// Whether a device the camera runs on has gone: its `/sys/dev/char/MAJOR:MINOR` entry
+/// is removed with the device (unplugged, driver unbound). False for a camera that gave
+/// no `SystemDevices`.
+///
+/// Why it matters: libcamera 0.3 only learns of a removal from udev's monitor. When it
+/// has not (no udev daemon: containers, minimal images; or before the event arrives),
+/// `Camera::stop` on the vanished device fails STREAMOFF with ENODEV, keeps its queued
+/// requests and then *aborts the process* (`FATAL … assertion
+/// "data->queuedRequests_.empty()" failed in stop()`, seen with vimc unbound in the VM).
+/// So a camera whose device is gone is never stopped: it is left running (leaked) and the
+/// service pinned, and the source reports `Disconnected`.
+pub(crate) fn unplugged(devices: &[u64]) -> bool {
+    devices.iter().any(|&d| {
+        let (maj, min) = major_minor(d);
+        !std::path::Path::new(&format!("/sys/dev/char/{maj}:{min}")).exists()
+    })
+}
+
+fn system_devices(cam: &Camera<'_>) -> Vec<u64> {
+    guarded("properties", || {
+        cam.properties()
+            .get::<properties::SystemDevices>()
+            .map(|d| d.0.iter().map(|&v| v as u64).collect())
+            .unwrap_or_default()
+    })
+    .unwrap_or_default()
+}
+
+/// Keep the service (and its CameraManager) for the rest of the process.
+fn pin_service() {
+    if let Some(s) = SERVICE.lock().unwrap_or_else(|e| e.into_inner()).upgrade() {
+        *PINNED.lock().unwrap_or_else(|e| e.into_inner()) = Some(s);
+    }
+}
+
+fn left_running(device: &str, id: &str) -> SourceError {
+    SourceError::Disconnected {
+        device: device.to_string(),
+        reason: format!(
+            "camera '{id}' was unplugged while streaming and libcamera was not told (no \
+             udev event): libcamera 0.3 aborts the process when such a camera is stopped, \
+             so it was left running and this process cannot open it again; restart the \
+             process to use it again (`systemctl restart fovea` for the daemon)"
+        ),
+    }
 }
 
 /// The handle sources share; the thread ends when the last one is dropped.
@@ -310,6 +371,8 @@ impl Service {
 
 struct Slot<'c> {
     cam: ActiveCamera<'c>,
+    id: String,
+    devices: Vec<u64>,
     _alloc: FrameBufferAllocator,
     device: String,
     /// (id, value) to set in the first requests after each start.
@@ -369,6 +432,8 @@ fn service_main(rx: Receiver<Cmd>) {
         .collect();
     let mut slots: HashMap<u64, Slot<'_>> = HashMap::new();
     let mut next_slot = 0u64;
+    // Cameras left running because their device vanished (see `unplugged`), by id.
+    let mut abandoned: Vec<String> = Vec::new();
     for cmd in rx {
         match cmd {
             Cmd::List(reply) => {
@@ -388,6 +453,9 @@ fn service_main(rx: Receiver<Cmd>) {
                 let r = select_camera(&camera, &ids).and_then(|i| {
                     let (cam, id) = (cams.get(i), ids.get(i));
                     match (cam, id) {
+                        (Some(_), Some(id)) if abandoned.contains(id) => {
+                            Err(left_running(&device_name(&camera), id))
+                        }
                         (Some(cam), Some(id)) => open_camera(cam, id, &camera, &cfg, events),
                         _ => Err(super::no_camera_error(&camera, &ids)),
                     }
@@ -419,6 +487,8 @@ fn service_main(rx: Receiver<Cmd>) {
             }
             Cmd::Stop { slot, reply } => {
                 let r = match slots.get_mut(&slot) {
+                    // Never stopped once its device is gone (see `unplugged`).
+                    Some(s) if unplugged(&s.devices) => Err(left_running(&s.device, &s.id)),
                     Some(s) => s
                         .cam
                         .stop()
@@ -432,9 +502,23 @@ fn service_main(rx: Receiver<Cmd>) {
                 requests,
                 reply,
             } => {
-                // The requests (and their buffers) go before the camera and its allocator.
-                drop(requests);
-                drop(slots.remove(&slot));
+                match slots.remove(&slot) {
+                    Some(s) if unplugged(&s.devices) => {
+                        // Dropping it would stop it: left running, with what it uses, and
+                        // the manager kept for the process (see `unplugged`).
+                        tracing::warn!("{}", crate::error::Chain(&left_running(&s.device, &s.id)));
+                        abandoned.push(s.id.clone());
+                        std::mem::forget(requests);
+                        std::mem::forget(s);
+                        pin_service();
+                    }
+                    s => {
+                        // The requests (and their buffers) go before the camera and its
+                        // allocator.
+                        drop(requests);
+                        drop(s);
+                    }
+                }
                 let _ = reply.send(());
             }
         }
@@ -764,8 +848,11 @@ fn open_camera<'c>(
             .map(|(_, _, a)| (a.driver_name.clone(), a.requested))
             .collect(),
     };
+    let devices = system_devices(cam);
     let slot = Slot {
         cam: active,
+        id: id.to_string(),
+        devices: devices.clone(),
         _alloc: alloc,
         device,
         controls: to_set.iter().map(|(id, v, _)| (*id, *v)).collect(),
@@ -776,6 +863,7 @@ fn open_camera<'c>(
         slot,
         Opened {
             slot: 0,
+            devices,
             info,
             stream,
             requests,
@@ -946,6 +1034,8 @@ pub struct LibcameraSource {
     state: CaptureState,
     negotiated: Negotiated,
     streaming: bool,
+    /// The char devices the camera runs on: one gone is an unplug.
+    devices: Vec<u64>,
 }
 
 impl std::fmt::Debug for LibcameraSource {
@@ -998,6 +1088,7 @@ impl LibcameraSource {
             state: CaptureState::new(),
             negotiated: opened.negotiated,
             streaming: false,
+            devices: opened.devices,
         })
     }
 
@@ -1056,14 +1147,24 @@ impl FrameSource for LibcameraSource {
     fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
         self.start()?;
         let disconnect_after = Duration::from_millis(self.cfg.disconnect_after_ms);
-        capture_next(
+        match capture_next(
             &mut self.queue,
             &mut self.state,
             &self.info,
             pool,
             timeout,
             disconnect_after,
-        )
+        ) {
+            // A timeout on a camera whose device has gone is the unplug, now (not after
+            // `disconnect_after_ms` of silence).
+            Err(SourceError::Timeout { .. }) if unplugged(&self.devices) => {
+                Err(SourceError::Disconnected {
+                    device: self.info.device.clone(),
+                    reason: "the camera's device is gone (unplugged or its driver unbound)".into(),
+                })
+            }
+            r => r,
+        }
     }
 
     fn stats(&self) -> SourceStats {
