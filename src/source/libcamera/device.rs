@@ -1195,3 +1195,32 @@ impl Drop for LibcameraSource {
             });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::{major_minor, unplugged};
+
+    /// glibc's `makedev`, the inverse of `major_minor`.
+    fn makedev(maj: u64, min: u64) -> u64 {
+        ((maj & 0xffff_f000) << 32)
+            | ((maj & 0xfff) << 8)
+            | ((min & 0xffff_ff00) << 12)
+            | (min & 0xff)
+    }
+
+    #[test]
+    fn device_numbers_decode_as_glibc_encodes_them() {
+        for (maj, min) in [(1, 3), (81, 0), (81, 257), (511, 70_000), (4095, 1 << 19)] {
+            assert_eq!(major_minor(makedev(maj, min)), (maj, min));
+        }
+        assert_eq!(major_minor(0x103), (1, 3)); // /dev/null's st_rdev
+    }
+
+    #[test]
+    fn a_device_is_unplugged_when_its_sys_dev_char_entry_is_gone() {
+        // /dev/null (1:3) is on every Linux; major 4000 is not allocated to anything.
+        assert!(!unplugged(&[makedev(1, 3)]));
+        assert!(unplugged(&[makedev(1, 3), makedev(4000, 77)]));
+        assert!(!unplugged(&[]), "no SystemDevices: never called unplugged");
+    }
+}
