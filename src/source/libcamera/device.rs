@@ -270,13 +270,30 @@ fn major_minor(dev: u64) -> (u64, u64) {
 /// `Camera::stop` on the vanished device fails STREAMOFF with ENODEV, keeps its queued
 /// requests and then *aborts the process* (`FATAL … assertion
 /// "data->queuedRequests_.empty()" failed in stop()`, seen with vimc unbound in the VM).
-/// So a camera whose device is gone is never stopped: it is left running (leaked) and the
-/// service pinned, and the source reports `Disconnected`.
+/// So a camera whose device is gone while libcamera still lists it is never stopped
+/// ([`unannounced_unplug`]): it is left running (leaked) and the service pinned, and the
+/// source reports `Disconnected`.
 pub(crate) fn unplugged(devices: &[u64]) -> bool {
     devices.iter().any(|&d| {
         let (maj, min) = major_minor(d);
         !std::path::Path::new(&format!("/sys/dev/char/{maj}:{min}")).exists()
     })
+}
+
+/// Whether the slot's camera is gone without libcamera knowing: its device has vanished
+/// ([`unplugged`]) but libcamera still lists it. Once udev has told libcamera of the
+/// removal, libcamera drops the camera from its list and marks it disconnected, and then
+/// `Camera::stop` only returns ENODEV: safe to stop and release as usual (and the manager
+/// can go, so that a reopen enumerates the camera afresh when it is back).
+fn unannounced_unplug(mgr: &CameraManager, s: &Slot<'_>) -> bool {
+    if !unplugged(&s.devices) {
+        return false;
+    }
+    guarded("CameraManager::cameras", || {
+        let list = mgr.cameras();
+        (0..list.len()).any(|i| list.get(i).is_some_and(|c| c.id() == s.id))
+    })
+    .unwrap_or(true)
 }
 
 fn system_devices(cam: &Camera<'_>) -> Vec<u64> {
@@ -488,7 +505,7 @@ fn service_main(rx: Receiver<Cmd>) {
             Cmd::Stop { slot, reply } => {
                 let r = match slots.get_mut(&slot) {
                     // Never stopped once its device is gone (see `unplugged`).
-                    Some(s) if unplugged(&s.devices) => Err(left_running(&s.device, &s.id)),
+                    Some(s) if unannounced_unplug(&mgr, s) => Err(left_running(&s.device, &s.id)),
                     Some(s) => s
                         .cam
                         .stop()
@@ -503,7 +520,7 @@ fn service_main(rx: Receiver<Cmd>) {
                 reply,
             } => {
                 match slots.remove(&slot) {
-                    Some(s) if unplugged(&s.devices) => {
+                    Some(s) if unannounced_unplug(&mgr, &s) => {
                         // Dropping it would stop it: left running, with what it uses, and
                         // the manager kept for the process (see `unplugged`).
                         tracing::warn!("{}", crate::error::Chain(&left_running(&s.device, &s.id)));
