@@ -116,6 +116,7 @@ const LIBCAMERA_CHECKS: &[&str] = &[
     "guest_libcamera_run_end_to_end",
     "guest_libcamera_record_and_daemon_config",
     "guest_libcamera_calibrate_from_the_camera",
+    "guest_libcamera_daemon_publishes_and_records",
     "guest_libcamera_unplug_is_disconnected_and_replug_reopens",
 ];
 
@@ -1818,4 +1819,95 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
     let mut replay =
         ReplaySource::open(Path::new("/tmp/vimc-replug.mcap"), ReplayOptions::default()).unwrap();
     assert!(replay.next_frame(&pool, Duration::from_secs(5)).is_ok());
+}
+
+/// `fovea daemon` with a libcamera camera, as on a robot with a CSI camera: frames flow
+/// (status lines count them), the rolling recorder writes them, SIGTERM leaves complete
+/// segments that replay at the size asked for, and the daemon exits 0.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_daemon_publishes_and_records() {
+    let dir = Path::new("/tmp/daemon-lc");
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let config = dir.join("fovea.ron");
+    std::fs::write(
+        &config,
+        format!(
+            r#"DaemonConfig(
+    stats_interval_s: 1.0,
+    stall_timeout_s: 60.0,
+    cameras: [(
+        name: "csi",
+        source: "libcamera:{}",
+        capture: (name: "csi", width: Some(320), height: Some(240), disconnect_after_ms: 30000),
+        calibration: "/work/calib/example-waf.ron",
+        record: Some((dir: "rec", segment_mb: 16, budget_mb: 64)),
+    )],
+)
+"#,
+            lc::vimc_id()
+        ),
+    )
+    .unwrap();
+    let cfg = config.to_str().unwrap();
+    let mut d = RunChild::spawn_args(&["daemon", "--config", cfg]);
+    let mut frames = 0;
+    let deadline = Instant::now() + Duration::from_secs(80);
+    while frames < 3 {
+        assert!(Instant::now() < deadline, "no frames: {:#?}", d.seen);
+        let line = d.wait_for(" frames", Duration::from_secs(60));
+        frames = daemon_frames(&line).unwrap_or(frames);
+    }
+    let pid = d.child.id().to_string();
+    assert!(Command::new("kill")
+        .args(["-TERM", &pid])
+        .status()
+        .unwrap()
+        .success());
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let status = loop {
+        if let Some(s) = d.child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the daemon did not stop on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    while let Ok(l) = d.lines.recv_timeout(Duration::from_millis(500)) {
+        d.seen.push(l);
+    }
+    assert!(
+        status.success(),
+        "daemon exited with {status}: {:#?}",
+        d.seen
+    );
+    let segments: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(
+        !segments.is_empty()
+            && segments
+                .iter()
+                .all(|p| p.extension().is_some_and(|e| e == "mcap")),
+        "{segments:?}"
+    );
+    let pool = FramePool::new(2);
+    let mut recorded = 0u64;
+    for seg in &segments {
+        let mut replay = ReplaySource::open(seg, ReplayOptions::default()).unwrap();
+        let f = &replay.stream().format;
+        assert_eq!((f.width, f.height), (320, 240), "{}", seg.display());
+        while replay.next_frame(&pool, Duration::from_secs(5)).is_ok() {
+            recorded += 1;
+        }
+    }
+    assert!(
+        recorded >= frames,
+        "{recorded} recorded < {frames} published"
+    );
 }
