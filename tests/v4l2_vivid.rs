@@ -1715,31 +1715,24 @@ fn guest_libcamera_calibrate_from_the_camera() {
     );
 }
 
-/// Unplugging the camera: vimc's platform device is unbound from its driver (what a
-/// removed USB/CSI device does to its media and video nodes) while the source streams.
-/// The source reports `Disconnected` at its next timeout (its device nodes are gone), and
-/// stopping and dropping it neither hang nor abort the process (libcamera 0.3 aborts in
-/// `Camera::stop` on a camera whose device vanished without a udev event, as here: the
-/// source leaves such a camera running). This process cannot open that camera again (it
-/// says why); once the device is bound again, a new process captures from it.
+/// vimc's platform device under its driver: (driver directory, device name).
 #[cfg(feature = "libcamera")]
-#[test]
-#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
-fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
-    let driver = Path::new("/sys/bus/platform/drivers/vimc");
-    let dev = std::fs::read_dir(driver)
+fn vimc_platform() -> (PathBuf, String) {
+    let driver = PathBuf::from("/sys/bus/platform/drivers/vimc");
+    let dev = std::fs::read_dir(&driver)
         .unwrap_or_else(|e| panic!("{}: {e}", driver.display()))
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .find(|n| n.starts_with("vimc"))
         .expect("vimc's platform device under its driver");
-    let id = lc::vimc_id();
-    let mut cfg = lc::cfg(160, 120, &[]);
-    cfg.disconnect_after_ms = 20_000;
-    let mut src = lc::open(&cfg);
-    src.start().unwrap();
-    assert_eq!(lc::capture(&mut src, 1).len(), 1);
-    std::fs::write(driver.join("unbind"), &dev).expect("unbinding vimc");
+    (driver, dev)
+}
+
+/// Unbind vimc from its driver (what a removed device does to its media and video nodes)
+/// while `src` streams; the first error `next_frame` returns, and its text.
+#[cfg(feature = "libcamera")]
+fn unplug(src: &mut LibcameraSource, driver: &Path, dev: &str) -> (SourceError, String) {
+    std::fs::write(driver.join("unbind"), dev).expect("unbinding vimc");
     let unplugged = Instant::now();
     let pool = FramePool::new(4);
     let err = loop {
@@ -1761,11 +1754,14 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
     assert!(matches!(err, SourceError::Disconnected { .. }), "{err:?}");
     // Told by the device check, not by the 20 s silence rule.
     assert!(text.contains("device is gone"), "{text}");
-    let stopped = src.stop();
-    eprintln!("stop: {stopped:?}");
-    drop(src);
-    // Replug: bind again; the new nodes get their udev entries as /init gave the first.
-    std::fs::write(driver.join("bind"), &dev).expect("binding vimc again");
+    (err, text)
+}
+
+/// Bind vimc again and wait for its media device; give the new nodes their udev entries
+/// as /init gave the first (the guest has no udev daemon).
+#[cfg(feature = "libcamera")]
+fn replug(driver: &Path, dev: &str) {
+    std::fs::write(driver.join("bind"), dev).expect("binding vimc again");
     let t = Instant::now();
     while !std::fs::read_dir("/sys/bus/media/devices")
         .map(|d| {
@@ -1789,6 +1785,31 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
             }
         }
     }
+}
+
+/// Unplugging the camera without a udev daemon (containers, minimal images): vimc's
+/// platform device is unbound while the source streams. The source reports `Disconnected`
+/// at its next timeout (its device nodes are gone), and stopping and dropping it neither
+/// hang nor abort the process (libcamera 0.3 aborts in `Camera::stop` on a camera whose
+/// device vanished without a udev event: the source leaves such a camera running). This
+/// process cannot open that camera again (it says why); once the device is bound again, a
+/// new process captures from it.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
+    let (driver, dev) = vimc_platform();
+    let id = lc::vimc_id();
+    let mut cfg = lc::cfg(160, 120, &[]);
+    cfg.disconnect_after_ms = 20_000;
+    let mut src = lc::open(&cfg);
+    src.start().unwrap();
+    assert_eq!(lc::capture(&mut src, 1).len(), 1);
+    unplug(&mut src, &driver, &dev);
+    let stopped = src.stop();
+    eprintln!("stop: {stopped:?}");
+    drop(src);
+    replug(&driver, &dev);
     // This process: refused, with the reason.
     let again = LibcameraSource::open(&CameraRef::Id(id.clone()), &cfg).map(|_| ());
     let e = again.expect_err("reopened a camera libcamera still holds");
@@ -1818,6 +1839,7 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
     ]);
     let mut replay =
         ReplaySource::open(Path::new("/tmp/vimc-replug.mcap"), ReplayOptions::default()).unwrap();
+    let pool = FramePool::new(2);
     assert!(replay.next_frame(&pool, Duration::from_secs(5)).is_ok());
 }
 
