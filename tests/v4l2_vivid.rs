@@ -791,6 +791,29 @@ impl RunChild {
     }
 
     /// Wait (bounded) for a stderr line containing `needle`; returns it.
+    /// SIGTERM, then wait (at most 30 s) for the exit and the last lines; the exit must be 0.
+    fn terminate_exits_0(&mut self) {
+        let pid = self.child.id().to_string();
+        assert!(Command::new("kill")
+            .args(["-TERM", &pid])
+            .status()
+            .unwrap()
+            .success());
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let status = loop {
+            if let Some(s) = self.child.try_wait().unwrap() {
+                break s;
+            }
+            assert!(Instant::now() < deadline, "it did not stop on SIGTERM");
+            std::thread::sleep(Duration::from_millis(100));
+        };
+        // Let the reader thread drain the last lines.
+        while let Ok(l) = self.lines.recv_timeout(Duration::from_millis(500)) {
+            self.seen.push(l);
+        }
+        assert!(status.success(), "exited with {status}: {:#?}", self.seen);
+    }
+
     fn wait_for(&mut self, needle: &str, within: Duration) -> String {
         match self.try_wait_for(needle, within) {
             Some(l) => l,
@@ -1199,32 +1222,7 @@ fn guest_daemon_survives_disconnect() {
         let line = d.wait_for(" frames", Duration::from_secs(20));
         after = daemon_frames(&line).unwrap_or(after);
     }
-    let pid = d.child.id().to_string();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let status = loop {
-        if let Some(s) = d.child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the daemon did not stop on SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    // Let the reader thread drain the last lines.
-    while let Ok(l) = d.lines.recv_timeout(Duration::from_millis(500)) {
-        d.seen.push(l);
-    }
-    assert!(
-        status.success(),
-        "daemon exited with {status}: {:#?}",
-        d.seen
-    );
+    d.terminate_exits_0();
     // The recording: complete segments (no .part left), every frame readable, more frames
     // than were published before the loss.
     let mut segments: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
@@ -1882,31 +1880,7 @@ fn guest_libcamera_daemon_publishes_and_records() {
         let line = d.wait_for(" frames", Duration::from_secs(60));
         frames = daemon_frames(&line).unwrap_or(frames);
     }
-    let pid = d.child.id().to_string();
-    assert!(Command::new("kill")
-        .args(["-TERM", &pid])
-        .status()
-        .unwrap()
-        .success());
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let status = loop {
-        if let Some(s) = d.child.try_wait().unwrap() {
-            break s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the daemon did not stop on SIGTERM"
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    while let Ok(l) = d.lines.recv_timeout(Duration::from_millis(500)) {
-        d.seen.push(l);
-    }
-    assert!(
-        status.success(),
-        "daemon exited with {status}: {:#?}",
-        d.seen
-    );
+    d.terminate_exits_0();
     let segments: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
         .unwrap()
         .map(|e| e.unwrap().path())
