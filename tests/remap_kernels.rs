@@ -581,3 +581,94 @@ fn fixed_point_plans_tile_the_views_whose_rows_cross_the_input() {
         }
     }
 }
+
+/// Where consecutive output pixels read far-apart inputs (more than a plan's per-pixel
+/// step can hold, so runs restart) or have no source at all, every pixel is still the
+/// fixed-point formula's value, bit for bit, in every walk.
+#[test]
+fn fixed_point_is_bit_exact_where_sources_jump() {
+    use fovea::remap::{FixedPlan, Walk};
+    type Map = fn(f64, f64) -> Option<[f64; 2]>;
+    let maps: [(&str, Map); 3] = [
+        ("scrambled", |x, y| {
+            let (i, j) = (x as u64, y as u64);
+            Some([
+                ((i * 37 + j * 11) % 150) as f64 + 0.3,
+                ((j * 53 + i * 7) % 110) as f64 - 0.4,
+            ])
+        }),
+        ("strided", |x, y| {
+            Some([x * 33.0 % 151.0 - 0.7, y * 40.0 % 111.0])
+        }),
+        ("holes", |x, y| {
+            (!(x as u64 + 2 * y as u64).is_multiple_of(3))
+                .then_some([140.0 - x * 2.9, y * 2.2 - 0.3])
+        }),
+    ];
+    for (name, map) in maps {
+        let lut = Lut::build(64, 48, 150, 110, map).unwrap();
+        for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
+            let img = pattern(150, 110, kind, |x, y, c| {
+                ((x as u64 * 7919 + y as u64 * 104729 + c as u64 * 31) % 256) as f64
+            });
+            let src = img.as_ref();
+            let fill = [7, 70, 170];
+            for bits in [5, 10] {
+                for walk in Walk::CANDIDATES {
+                    let plan = FixedPlan::with_walk(&lut, InputLayout::of(&src), bits, fill, walk)
+                        .unwrap();
+                    let mut out = Image::new(64, 48, kind).unwrap();
+                    plan.run(&src, &mut out.as_mut()).unwrap();
+                    let ch = kind.channels();
+                    let mut want = vec![0u8; ch];
+                    for (i, (got, p)) in out.data.chunks_exact(ch).zip(lut.positions()).enumerate()
+                    {
+                        fixed_reference(&img, *p, bits, fill, &mut want);
+                        assert_eq!(
+                            got,
+                            &want[..],
+                            "{name} {kind} fixed{bits} {walk:?} pixel {i}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A fixed-point plan reads about four bytes of plan per output pixel and frame (one
+/// word of fractions and step per pixel, a run head per block; an absolute offset and a
+/// separate word of fractions took eight): on every default view but the RF grid at the
+/// benchmark's sizes, both pixel kinds.
+#[test]
+fn fixed_point_plans_read_about_four_bytes_a_pixel() {
+    use fovea::calib::Calibration;
+    use fovea::view::{View, ViewConfig};
+    let text = include_str!("../calib/example-waf.ron");
+    let calib = Calibration::from_ron(text, std::path::Path::new("example-waf.ron")).unwrap();
+    for (w, h) in [(640, 480), (1280, 960)] {
+        let cam = calib.for_frame(w, h).unwrap().camera();
+        for spec in &ViewConfig::default().views {
+            let view = View::new(spec, &cam).unwrap();
+            let lut = view.lut().unwrap();
+            for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
+                let layout = InputLayout::packed(w as usize, h as usize, kind);
+                let plan = view.remapper(&lut, Interp::FIXED, layout, [0; 3]).unwrap();
+                // The RF view's pipeline kernel is area; sampled at RF centres, which lie
+                // more than 31 input pixels apart at 1280×960, its 2432 pixels each start
+                // a run (7.6 bytes a pixel: still less than before).
+                let Remapper::Fixed(_) = plan else { continue };
+                if view.name() == "rf" {
+                    continue;
+                }
+                let per_px = plan.frame_bytes() as f64 / (view.width() * view.height()) as f64;
+                eprintln!("{w}x{h} {kind} {}: {per_px:.3} bytes/px", view.name());
+                assert!(
+                    per_px <= 4.5,
+                    "{w}x{h} {kind} {}: {per_px} bytes/px",
+                    view.name()
+                );
+            }
+        }
+    }
+}

@@ -82,6 +82,7 @@ fn no_kernel_allocates_per_frame() {
                 let mut dst = out.as_mut();
                 let before = ALLOCS.load(Ordering::Relaxed);
                 for _ in 0..3 {
+                    plan.touch();
                     plan.run(&src, &mut dst).unwrap();
                 }
                 let after = ALLOCS.load(Ordering::Relaxed);

@@ -215,6 +215,15 @@ struct Paced {
     kernels_cold_sum_ms: f64,
     /// p50 latency over that.
     p50_over_cold_kernels: f64,
+    /// Each view's kernel time started a frame interval apart, ms (medians).
+    kernel_cold_ms: Vec<(String, f64)>,
+    /// The same after a touch pass over every plan (as the low-latency pipeline does
+    /// before a frame is due), ms (medians), their sum, and the touch pass's time.
+    kernel_touched_ms: Vec<(String, f64)>,
+    kernels_touched_sum_ms: f64,
+    touch_ms: f64,
+    /// Bytes of each view's plan read per frame.
+    plan_bytes: Vec<(String, usize)>,
     /// Process CPU time per frame (user + system, every thread), ms.
     cpu_ms_per_frame: f64,
     /// The same run with low-latency waiting off (every wait blocks), right after.
@@ -324,15 +333,29 @@ fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
-/// Each view's kernel on the recording's first frame, single-threaded: (name, median ms).
-/// With `gap`, every round of the views starts after sleeping that long (as the paced
-/// pipeline does between frames: caches cooled by the wait); without, back to back
-/// (warm).
+/// How warm the caches are when [`kernel_times`] runs a round of the views.
+#[derive(Debug, Clone, Copy)]
+enum Warmth {
+    /// Rounds back to back.
+    Warm,
+    /// Each round after sleeping this long (as the paced pipeline waits between frames:
+    /// caches cooled by the wait).
+    Cold(Duration),
+    /// As `Cold`, then every plan read once ([`fovea::remap::Remapper::touch`], the costliest
+    /// last, as the low-latency pipeline does just before a frame is due) before the round.
+    ColdTouched(Duration),
+}
+
+/// One view's kernel time: name, median ms, plan bytes read per frame.
+type KernelTime = (String, f64, usize);
+
+/// Each view's kernel on the recording's first frame, single-threaded, on caches as warm as
+/// `warmth` says, and the median time of the touch passes (ms; 0 without them).
 fn kernel_times(
     input: &Path,
     calib: &Calibration,
-    gap: Option<Duration>,
-) -> Result<Vec<(String, f64)>> {
+    warmth: Warmth,
+) -> Result<(Vec<KernelTime>, f64)> {
     let mut reader = RecordingReader::open(input)?;
     let pool = FramePool::new(2);
     let frame = reader
@@ -357,10 +380,23 @@ fn kernel_times(
         view.plan().run(&src, &mut img.as_mut())?; // warm the caches
         images.push(img);
     }
+    // The costliest plan last, as the pipeline's touch pass reads them.
+    let mut by_cost: Vec<usize> = (0..set.views().len()).collect();
+    by_cost.sort_by_key(|&i| set.views()[i].plan().tap_count());
     let mut times = vec![Vec::new(); images.len()];
+    let mut touches = Vec::new();
     for _ in 0..15 {
-        if let Some(gap) = gap {
-            std::thread::sleep(gap);
+        match warmth {
+            Warmth::Warm => {}
+            Warmth::Cold(gap) => std::thread::sleep(gap),
+            Warmth::ColdTouched(gap) => {
+                std::thread::sleep(gap);
+                let start = Instant::now();
+                for &i in &by_cost {
+                    set.views()[i].plan().touch();
+                }
+                touches.push(start.elapsed().as_secs_f64() * 1e3);
+            }
         }
         for ((view, img), t) in set.views().iter().zip(&mut images).zip(&mut times) {
             let start = Instant::now();
@@ -372,12 +408,19 @@ fn kernel_times(
             });
         }
     }
-    Ok(set
-        .views()
-        .iter()
-        .zip(&mut times)
-        .map(|(v, t)| (v.name().to_string(), median(t)))
-        .collect())
+    let touch_ms = if touches.is_empty() {
+        0.0
+    } else {
+        median(&mut touches)
+    };
+    Ok((
+        set.views()
+            .iter()
+            .zip(&mut times)
+            .map(|(v, t)| (v.name().to_string(), median(t), v.plan().frame_bytes()))
+            .collect(),
+        touch_ms,
+    ))
 }
 
 fn paced_options(fps: f64) -> OpenOptions {
@@ -391,10 +434,19 @@ fn paced_options(fps: f64) -> OpenOptions {
 fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result<Paced> {
     let fps = 30.0;
     let interval_ms = 1e3 / fps;
-    let kernel_ms = kernel_times(input, calib, None)?;
-    let kernels_sum_ms: f64 = kernel_ms.iter().map(|k| k.1).sum();
-    let cold_ms = kernel_times(input, calib, Some(Duration::from_secs_f64(1.0 / fps)))?;
-    let kernels_cold_sum_ms: f64 = cold_ms.iter().map(|k| k.1).sum();
+    let gap = Duration::from_secs_f64(1.0 / fps);
+    let (warm, _) = kernel_times(input, calib, Warmth::Warm)?;
+    let (cold, _) = kernel_times(input, calib, Warmth::Cold(gap))?;
+    let (touched, touch_ms) = kernel_times(input, calib, Warmth::ColdTouched(gap))?;
+    let sum = |k: &[KernelTime]| k.iter().map(|k| k.1).sum::<f64>();
+    let (kernels_sum_ms, kernels_cold_sum_ms) = (sum(&warm), sum(&cold));
+    let kernels_touched_sum_ms = sum(&touched);
+    let plan_bytes: Vec<(String, usize)> = warm.iter().map(|k| (k.0.clone(), k.2)).collect();
+    let ms_of = |k: Vec<KernelTime>| -> Vec<(String, f64)> {
+        k.into_iter().map(|(n, ms, _)| (n, ms)).collect()
+    };
+    let (kernel_ms, kernel_cold_ms) = (ms_of(warm), ms_of(cold));
+    let kernel_touched_ms = ms_of(touched);
 
     let (steady, cpu_ms_per_frame) = steady_run(input, calib, frames, fps, true)?;
     let (blocking, blocking_cpu) = steady_run(input, calib, frames, fps, false)?;
@@ -486,6 +538,11 @@ fn paced(input: &Path, calib: &Calibration, frames: u64, reloads: u32) -> Result
         p50_over_kernels: p50 / kernels_sum_ms,
         kernels_cold_sum_ms,
         p50_over_cold_kernels: p50 / kernels_cold_sum_ms,
+        kernel_cold_ms,
+        kernel_touched_ms,
+        kernels_touched_sum_ms,
+        touch_ms,
+        plan_bytes,
         cpu_ms_per_frame,
         blocking: Blocking {
             latency_ms_p50: ms(blocking.latency_ms_p50),
@@ -764,9 +821,28 @@ pub fn run(args: PipelineArgs) -> Result<()> {
         p.p50_over_kernels,
         p.latency_ms_p99,
     ));
+    let per_view = |k: &[(String, f64)]| -> String {
+        k.iter()
+            .map(|(n, ms)| format!("{n} {ms:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     text.push_str(&format!(
-        "the same kernels started a frame interval apart (caches cooled, as paced): sum {:.3} ms; p50 / that: {:.3}\n",
-        p.kernels_cold_sum_ms, p.p50_over_cold_kernels
+        "the same kernels started a frame interval apart (caches cooled, as paced), ms: {} (sum {:.3}); p50 / that: {:.3}\n\
+         cooled, then every plan read once ({:.3} ms, as the low-latency pipeline does before a frame), ms: {} (sum {:.3})\n\
+         plan bytes read per frame, KiB: {} (sum {:.0})\n",
+        per_view(&p.kernel_cold_ms),
+        p.kernels_cold_sum_ms,
+        p.p50_over_cold_kernels,
+        p.touch_ms,
+        per_view(&p.kernel_touched_ms),
+        p.kernels_touched_sum_ms,
+        p.plan_bytes
+            .iter()
+            .map(|(n, b)| format!("{n} {:.0}", *b as f64 / 1024.0))
+            .collect::<Vec<_>>()
+            .join(", "),
+        p.plan_bytes.iter().map(|b| b.1).sum::<usize>() as f64 / 1024.0,
     ));
     if let Some(parts) = &p.latency_parts_ms_p50 {
         text.push_str(&format!(

@@ -121,6 +121,32 @@ impl Remapper {
         }
     }
 
+    /// Bytes of the plan one frame reads (the input frame and the output not counted).
+    pub fn frame_bytes(&self) -> usize {
+        match self {
+            Remapper::Nearest(p) => p.frame_bytes(),
+            Remapper::BilinearF32(p) => p.frame_bytes(),
+            Remapper::Fixed(p) => p.frame_bytes(),
+            Remapper::Area(p) => p.frame_bytes(),
+        }
+    }
+
+    /// Read one word of every cache line of the plan's per-frame data, to bring it into
+    /// the caches just before a frame: a pipeline paced at 30 fps leaves 33 ms between
+    /// two frames, enough for the plans to be evicted, and a sequential pass (which the
+    /// hardware prefetchers stream) costs far less than the kernels' scattered misses.
+    /// Returns a value that depends on every read (so that they are not optimised away;
+    /// its value means nothing).
+    pub fn touch(&self) -> u32 {
+        let acc = match self {
+            Remapper::Nearest(p) => p.touch(),
+            Remapper::BilinearF32(p) => p.touch(),
+            Remapper::Fixed(p) => p.touch(),
+            Remapper::Area(p) => p.touch(),
+        };
+        std::hint::black_box(acc)
+    }
+
     /// Source reads per frame (taps), a measure of the per-frame cost.
     pub fn tap_count(&self) -> usize {
         let (w, h) = self.out_size();
