@@ -1,7 +1,8 @@
 //! Receive a `fovea daemon`'s views over Zenoh: ask `fovea/<camera>/info` what is
 //! published, subscribe to `fovea/<camera>/view/*`, decode each sample's header (the
 //! layout in the README, read here with `fovea::net::ViewHeader`) and print the views per
-//! second.
+//! second and the median latency from the daemon's publication (the header's
+//! `published_unix_ns`; one host, one clock) to this process's receive.
 //!
 //! `cargo run --example zenoh_subscribe -- [ENDPOINT] [CAMERA] [SECONDS]`
 //! (default `tcp/127.0.0.1:7447 head 10`, the daemon's default listening endpoint).
@@ -50,7 +51,8 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         .wait()?;
     let start = Instant::now();
     let mut window = Instant::now();
-    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    // Per view: latencies (ms) of the samples of the current window.
+    let mut counts: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut first = true;
     while start.elapsed().as_secs_f64() < seconds {
         if let Ok(Some(sample)) = views.recv_timeout(Duration::from_millis(200)) {
@@ -58,7 +60,11 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
             match ViewHeader::read(&bytes) {
                 Ok((h, pixels)) => {
                     let name = sample.key_expr().as_str().rsplit('/').next().unwrap_or("");
-                    *counts.entry(name.to_string()).or_default() += 1;
+                    let now = std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_nanos() as u64);
+                    let ms = now.saturating_sub(h.published_unix_ns) as f64 / 1e6;
+                    counts.entry(name.to_string()).or_default().push(ms);
                     if std::mem::take(&mut first) {
                         println!(
                             "first: {name} #{} {}×{} {:?}, {} pixel bytes",
@@ -76,8 +82,12 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         if window.elapsed() >= Duration::from_secs(1) {
             let secs = window.elapsed().as_secs_f64();
             let line: Vec<String> = counts
-                .iter()
-                .map(|(k, n)| format!("{k} {:.1}/s", *n as f64 / secs))
+                .iter_mut()
+                .map(|(k, ms)| {
+                    ms.sort_by(f64::total_cmp);
+                    let p50 = ms.get(ms.len() / 2).copied().unwrap_or(f64::NAN);
+                    format!("{k} {:.1}/s p50 {p50:.2} ms", ms.len() as f64 / secs)
+                })
                 .collect();
             println!("{}", line.join(", "));
             counts.clear();

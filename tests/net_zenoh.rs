@@ -434,3 +434,51 @@ fn with_ros_the_sink_also_publishes_each_view_as_a_ros_image() {
     assert!(sample.attachment().is_some(), "rmw_zenoh's attachment");
     pipeline.stop();
 }
+
+/// `fovea bench net` with its subscribers in other processes (the bench starts itself as
+/// each one, with a hidden option) and the replay paced at the target's 30 fps: every
+/// child reports what it received, no view is counted twice, and the 512×512 view's
+/// latency comes split into the sink's wait and the transport.
+#[test]
+fn bench_net_measures_subscribers_in_other_processes() {
+    let runs = fovea()
+        .args([
+            "bench",
+            "net",
+            "--frames",
+            "20",
+            "--sizes",
+            "640x480",
+            "--outputs",
+            "grey",
+            "--transports",
+            "tcp,shm",
+            "--placement",
+            "out",
+            "--subscribers",
+            "2",
+            "--fps",
+            "30",
+            "--json",
+        ])
+        .timeout(Duration::from_secs(300))
+        .ok_json();
+    let runs = runs.as_array().expect("a list of runs");
+    let transports: Vec<&str> = runs
+        .iter()
+        .map(|r| r["transport"].as_str().unwrap())
+        .collect();
+    assert_eq!(transports, ["tcp", "shm"]);
+    for r in runs {
+        assert_eq!(r["placement"], "out", "{r}");
+        assert_eq!(r["fps_target"], 30.0, "{r}");
+        let published = r["views_published"].as_u64().unwrap();
+        let received = r["views_received"].as_u64().unwrap();
+        assert!(published >= 20 * 5, "{r}");
+        assert!(received > 0 && received <= published * 2, "{r}");
+        assert_eq!(r["views_lost"].as_u64().unwrap(), published * 2 - received);
+        for k in ["whole_ms_p50", "whole_sink_ms_p50", "whole_wire_ms_p50"] {
+            assert!(r[k].as_f64().is_some_and(|v| v >= 0.0), "{k}: {r}");
+        }
+    }
+}

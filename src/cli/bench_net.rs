@@ -1,15 +1,23 @@
 //! `fovea bench net`: the Zenoh sink against the in-process channel, in the same run.
 //!
-//! For each bundled recording (640×480, 1280×960), output (GREY, Rgb8) and transport — the
+//! For each bundled recording (640×480, 1280×960), output (GREY, Rgb8), transport — the
 //! in-process channel (4 pipeline subscriptions), Zenoh over loopback TCP with shared
-//! memory off, Zenoh with shared memory (the sink's pool) — the recording is replayed
-//! through the default views, paced as recorded (the bundled recordings are 15 fps) or
-//! with `--fast` as fast as possible (lossless), to 4 subscribers (4 Zenoh sessions of this process, each connected to the
-//! publisher over 127.0.0.1). Per run: views/s received by each subscriber, views lost
-//! (published × 4 − received), added latency from the pipeline's publication to a
-//! subscriber's receive (p50/p99, all views, and the 512×512 `whole` view alone), and CPU
-//! per view delivered (getrusage of the whole process over the run / views received).
-//! Figures are reported, never asserted.
+//! memory off, Zenoh with shared memory (the sink's pool) — and, for Zenoh, where the
+//! subscribers run — `in`: 4 sessions of the bench's process; `out`: 4 child processes
+//! (the bench itself, started with a hidden option), one session each, which is what
+//! "on one host" means for the daemon's clients — the recording is replayed through the
+//! default views to 4 subscribers, each connected to the publisher over 127.0.0.1. The
+//! replay is paced at `--fps` (30 by default, the issue's target; the bundled recordings
+//! are 15 fps, so the replay runs at twice their rate), or as recorded with `--fps 0`, or
+//! as fast as possible (lossless) with `--fast`.
+//!
+//! Per run: views/s received by each subscriber, views lost (published × 4 − received;
+//! the sink's own channel drops among them, shown apart), added latency from the
+//! pipeline's publication to a subscriber's callback (p50/p99, all views, and the 512×512
+//! `whole` view alone, split for it into the wait before the sink sends it — header
+//! `sent` − `published` — and the transport — receive − `sent`), and CPU per view
+//! delivered (getrusage of the bench process, plus the child subscribers' own, over the
+//! run / views received). Figures are reported, never asserted.
 
 use super::run_cmd::{data_file, DEFAULT_CALIBRATION};
 use super::{header, print_json, print_out, table};
@@ -18,40 +26,77 @@ use clap::Args;
 use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
 use fovea::net::{
-    loopback_locator, open_session, subscriber_config, Clock, NetCamera, PublishOptions, ViewHeader,
+    loopback_locator, subscriber_config, tune_publisher, Clock, NetCamera, PublishOptions,
+    ViewHeader,
 };
 use fovea::pipeline::{Event, Pipeline};
 use fovea::remap::PixelKind;
 use fovea::source::replay::Pacing;
 use fovea::source::{OpenOptions, SourceSpec};
 use fovea::view::ViewConfig;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, BufReader, Read, Write};
+use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-const INPUTS: [&str; 2] = [
-    "recordings/sim-waf-checkerboard-640x480.mcap",
-    "recordings/sim-waf-checkerboard-1280x960.mcap",
+const INPUTS: [(&str, &str); 2] = [
+    ("640x480", "recordings/sim-waf-checkerboard-640x480.mcap"),
+    ("1280x960", "recordings/sim-waf-checkerboard-1280x960.mcap"),
 ];
+
+/// The view the latency target is stated for (512×512 in the default set).
+const TARGET_VIEW: &str = "whole";
 
 #[derive(Debug, Args)]
 pub struct NetArgs {
     /// Frames per run (the recordings loop).
-    #[arg(long, default_value_t = 150)]
+    #[arg(long, default_value_t = 300)]
     frames: u64,
     /// Subscribers.
     #[arg(long, default_value_t = 4)]
     subscribers: usize,
-    /// Replay as fast as possible (lossless) instead of at the recorded rate (15 fps).
+    /// Frames a second the replay is paced at (the target's 30; the bundled recordings
+    /// are 15 fps); 0: as recorded.
+    #[arg(long, default_value_t = 30.0)]
+    fps: f64,
+    /// Replay as fast as possible (lossless) instead of at --fps.
     #[arg(long)]
     fast: bool,
     /// Only these transports (channel, tcp, shm).
     #[arg(long, value_delimiter = ',', default_value = "channel,tcp,shm")]
     transports: Vec<String>,
+    /// Where the Zenoh subscribers run: `in` (sessions of this process), `out` (a child
+    /// process each).
+    #[arg(long, value_delimiter = ',', default_value = "in,out")]
+    placement: Vec<String>,
+    /// Only these recordings (640x480, 1280x960).
+    #[arg(long, value_delimiter = ',', default_value = "640x480,1280x960")]
+    sizes: Vec<String>,
+    /// Only these outputs (grey, rgb8).
+    #[arg(long, value_delimiter = ',', default_value = "grey,rgb8")]
+    outputs: Vec<String>,
+    /// Only these of the default views (e.g. `whole`); default: all five.
+    #[arg(long, value_delimiter = ',')]
+    views: Vec<String>,
+    /// A Zenoh setting KEY=JSON5 for the publisher's session, over the daemon's (e.g.
+    /// `transport/link/tx/queue/size/data=2`); repeatable. For experiments.
+    #[arg(long = "publisher-zenoh")]
+    publisher_zenoh: Vec<String>,
+    /// The same for every subscriber's session.
+    #[arg(long = "subscriber-zenoh")]
+    subscriber_zenoh: Vec<String>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    /// Internal: run as one out-of-process subscriber of this endpoint (the bench starts
+    /// itself so), report what it saw as JSON on stdout when stdin closes.
+    #[arg(long, hide = true)]
+    subscriber_of: Option<String>,
+    /// Internal: that subscriber has shared memory on.
+    #[arg(long, hide = true)]
+    subscriber_shm: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -62,11 +107,25 @@ enum Transport {
     Shm,
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+enum Placement {
+    /// The pipeline's own subscriptions (the channel).
+    Pipeline,
+    /// Zenoh sessions of the bench's process.
+    In,
+    /// A child process per subscriber.
+    Out,
+}
+
 #[derive(Debug, Serialize)]
 struct Run {
     input: String,
     output: &'static str,
     transport: Transport,
+    placement: Placement,
+    /// The pace asked for, frames/s (`None`: as recorded or as fast as possible).
+    fps_target: Option<f64>,
     frames: u64,
     subscribers: usize,
     /// Views the pipeline published (one subscriber's share).
@@ -75,6 +134,8 @@ struct Run {
     views_received: u64,
     /// published × subscribers − received.
     views_lost: u64,
+    /// The sink's own channel drops (Zenoh runs), among the views lost (× subscribers).
+    sink_dropped: u64,
     /// Views a second received by one subscriber (mean of the subscribers).
     views_per_s: f64,
     /// Frames a second the pipeline published.
@@ -85,10 +146,13 @@ struct Run {
     /// The same for the 512×512 `whole` view alone.
     whole_ms_p50: Option<f64>,
     whole_ms_p99: Option<f64>,
-    /// Process CPU (user + system) over the run per view received, µs.
+    /// `whole`: publication → the sink's send (header `sent`), p50, ms.
+    whole_sink_ms_p50: Option<f64>,
+    /// `whole`: the sink's send → receive, p50, ms.
+    whole_wire_ms_p50: Option<f64>,
+    /// CPU (user + system) of the bench process and of the child subscribers over the
+    /// run per view received, µs.
     cpu_us_per_view: f64,
-    /// The sink's own channel drops (Zenoh runs).
-    sink_dropped: u64,
     /// Load average (1 min) at the start.
     load: f64,
 }
@@ -118,6 +182,10 @@ fn unix_now_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
+fn ms_between(from_ns: u64, to_ns: u64) -> f64 {
+    to_ns.saturating_sub(from_ns) as f64 / 1e6
+}
+
 fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     if sorted.is_empty() {
         return None;
@@ -126,38 +194,209 @@ fn percentile(sorted: &[f64], p: f64) -> Option<f64> {
     sorted.get(i).copied()
 }
 
-/// What the subscribers saw: latencies (ms) of every view and of `whole`, and counts.
-#[derive(Default)]
+/// What subscribers saw: latencies (ms) of every view and of `whole` (with its split),
+/// counts, and (a child's) CPU. A child sends its own as JSON.
+#[derive(Debug, Default, Serialize, Deserialize)]
 struct Seen {
     all_ms: Vec<f64>,
     whole_ms: Vec<f64>,
+    whole_sink_ms: Vec<f64>,
+    whole_wire_ms: Vec<f64>,
     received: u64,
+    cpu_s: f64,
 }
 
-fn record(seen: &Mutex<Seen>, view: &str, published_unix_ns: u64) {
-    let ms = unix_now_ns().saturating_sub(published_unix_ns) as f64 / 1e6;
-    let mut s = seen
-        .lock()
-        .unwrap_or_else(std::sync::PoisonError::into_inner);
-    s.received += 1;
-    s.all_ms.push(ms);
-    if view == "whole" {
-        s.whole_ms.push(ms);
+impl Seen {
+    fn merge(&mut self, other: Seen) {
+        self.all_ms.extend(other.all_ms);
+        self.whole_ms.extend(other.whole_ms);
+        self.whole_sink_ms.extend(other.whole_sink_ms);
+        self.whole_wire_ms.extend(other.whole_wire_ms);
+        self.received += other.received;
+        self.cpu_s += other.cpu_s;
     }
 }
 
-fn one_run(
-    input: &str,
-    calib: &Calibration,
+fn lock(seen: &Mutex<Seen>) -> std::sync::MutexGuard<'_, Seen> {
+    seen.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// A view received now: published at `published_ns`, sent by the sink at `sent_ns` (Zenoh).
+fn record(seen: &Mutex<Seen>, view: &str, published_ns: u64, sent_ns: Option<u64>) {
+    let now = unix_now_ns();
+    let mut s = lock(seen);
+    s.received += 1;
+    s.all_ms.push(ms_between(published_ns, now));
+    if view == TARGET_VIEW {
+        s.whole_ms.push(ms_between(published_ns, now));
+        if let Some(sent) = sent_ns {
+            s.whole_sink_ms.push(ms_between(published_ns, sent));
+            s.whole_wire_ms.push(ms_between(sent, now));
+        }
+    }
+}
+
+/// Apply `KEY=JSON5` settings to a Zenoh configuration.
+fn apply_settings(config: &mut zenoh::Config, settings: &[String]) -> Result<()> {
+    for s in settings {
+        let (key, value) = s
+            .split_once('=')
+            .with_context(|| format!("Zenoh setting {s:?}: expected KEY=JSON5"))?;
+        config
+            .insert_json5(key, value)
+            .map_err(|e| anyhow::anyhow!("Zenoh setting {key}: {e}"))?;
+    }
+    Ok(())
+}
+
+/// A subscriber session on `endpoint` with `settings`, subscribed to the bench camera's
+/// views; what it receives goes into `seen`. The callback does what a client does: the
+/// payload as contiguous bytes, the header decoded.
+fn subscriber(
+    endpoint: &str,
+    shm: bool,
+    settings: &[String],
+    seen: Arc<Mutex<Seen>>,
+) -> Result<(zenoh::Session, zenoh::pubsub::Subscriber<()>)> {
+    let mut config = subscriber_config(endpoint, shm)?;
+    apply_settings(&mut config, settings)?;
+    let session = zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscriber session: {e}"))?;
+    let sub = session
+        .declare_subscriber("fovea/bench/view/*")
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            if let Ok((h, _)) = ViewHeader::read(&bytes) {
+                let view = sample.key_expr().as_str().rsplit('/').next();
+                record(
+                    &seen,
+                    view.unwrap_or(""),
+                    h.published_unix_ns,
+                    Some(h.sent_unix_ns),
+                );
+            }
+        })
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscriber: {e}"))?;
+    Ok((session, sub))
+}
+
+/// The child side of an out-of-process subscriber: say `ready` once subscribed, count
+/// until stdin closes, then print what was seen (JSON, one line) and the CPU spent since
+/// `ready`.
+fn run_child(endpoint: &str, args: &NetArgs) -> Result<()> {
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let (session, sub) = subscriber(
+        endpoint,
+        args.subscriber_shm,
+        &args.subscriber_zenoh,
+        seen.clone(),
+    )?;
+    let cpu0 = cpu_s();
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "ready")?;
+    out.flush()?;
+    let mut rest = Vec::new();
+    let _ = std::io::stdin().read_to_end(&mut rest);
+    let cpu = cpu_s() - cpu0;
+    drop(sub);
+    let _ = session.close().wait();
+    let mut s = std::mem::take(&mut *lock(&seen));
+    s.cpu_s = cpu;
+    writeln!(out, "{}", serde_json::to_string(&s)?)?;
+    out.flush()?;
+    Ok(())
+}
+
+/// Out-of-process subscribers this run started; killed if the run ends early.
+struct Children(Vec<(Child, BufReader<ChildStdout>)>);
+
+impl Children {
+    fn spawn(n: usize, endpoint: &str, shm: bool, settings: &[String]) -> Result<Children> {
+        let exe = std::env::current_exe().context("the bench's own executable")?;
+        let mut children = Children(Vec::new());
+        for _ in 0..n {
+            let mut cmd = Command::new(&exe);
+            cmd.args(["bench", "net", "--subscriber-of", endpoint]);
+            if shm {
+                cmd.arg("--subscriber-shm");
+            }
+            for s in settings {
+                cmd.arg(format!("--subscriber-zenoh={s}"));
+            }
+            let mut child = cmd
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::inherit())
+                .spawn()
+                .with_context(|| format!("starting a subscriber ({})", exe.display()))?;
+            let stdout = child
+                .stdout
+                .take()
+                .context("a subscriber's stdout was not piped")?;
+            children.0.push((child, BufReader::new(stdout)));
+        }
+        for (i, (_, out)) in children.0.iter_mut().enumerate() {
+            let mut line = String::new();
+            out.read_line(&mut line)
+                .with_context(|| format!("subscriber {i}: reading its start"))?;
+            anyhow::ensure!(
+                line.trim() == "ready",
+                "subscriber {i} did not start (it said {:?})",
+                line.trim()
+            );
+        }
+        Ok(children)
+    }
+
+    /// Close their stdin, collect what each saw.
+    fn finish(mut self) -> Result<Seen> {
+        let mut all = Seen::default();
+        for (child, _) in &mut self.0 {
+            drop(child.stdin.take());
+        }
+        for (i, (mut child, mut out)) in std::mem::take(&mut self.0).into_iter().enumerate() {
+            let mut line = String::new();
+            let read = out.read_line(&mut line);
+            let status = child.wait();
+            read.with_context(|| format!("subscriber {i}: reading its report"))?;
+            let seen: Seen = serde_json::from_str(line.trim())
+                .with_context(|| format!("subscriber {i}: its report {:?}", line.trim()))?;
+            let status = status.with_context(|| format!("subscriber {i}: waiting for it"))?;
+            anyhow::ensure!(status.success(), "subscriber {i}: {status}");
+            all.merge(seen);
+        }
+        Ok(all)
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (child, _) in &mut self.0 {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+struct Case<'a> {
+    name: &'a str,
+    input: &'a str,
     output: PixelKind,
     transport: Transport,
-    args: &NetArgs,
-) -> Result<Run> {
-    let path = data_file(input)?;
+    placement: Placement,
+}
+
+fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs) -> Result<Run> {
+    let path = data_file(case.input)?;
     let mut options = OpenOptions::default();
     options.replay.looping = true;
     options.replay.pacing = if args.fast {
         Pacing::AsFastAsPossible
+    } else if args.fps > 0.0 {
+        Pacing::FixedRate(args.fps)
     } else {
         Pacing::RealTime
     };
@@ -165,23 +404,24 @@ fn one_run(
     let mut builder = Pipeline::builder()
         .source(SourceSpec::Replay(path.clone()), options)
         .calibration(calib.clone())
-        .views(ViewConfig::default())
-        .output(output)
+        .views(views.clone())
+        .output(case.output)
         .max_frames(args.frames)
         .lossless(args.fast);
-    // Zenoh: the publisher's session, its camera, and the subscribers' sessions.
+    // Zenoh: the publisher's session, its camera, and the subscribers.
     let mut sessions = Vec::new();
     let mut subs = Vec::new();
+    let mut children = None;
     let mut _net = None;
     let mut channel_subs = Vec::new();
-    match transport {
+    match case.transport {
         Transport::Channel => {
             for _ in 0..args.subscribers {
                 channel_subs.push(builder.subscribe(None, 8));
             }
         }
         Transport::Tcp | Transport::Shm => {
-            let shm = transport == Transport::Shm;
+            let shm = case.transport == Transport::Shm;
             let net = NetConfig {
                 listen: vec!["tcp/127.0.0.1:0".into()],
                 ..NetConfig::default()
@@ -192,14 +432,19 @@ fn one_run(
                     .insert_json5("transport/shared_memory/enabled", "false")
                     .map_err(|e| anyhow::anyhow!("{e}"))?;
             }
-            let session = open_session(config)?;
+            // What `open_session` does, then the experiment's settings over it.
+            tune_publisher(&mut config)?;
+            apply_settings(&mut config, &args.publisher_zenoh)?;
+            let session = zenoh::open(config)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("the publisher's session: {e}"))?;
             let endpoint = loopback_locator(&session)
                 .context("the publisher's session has no loopback locator")?;
             let camera = NetCamera::declare(
                 &session,
                 "bench",
                 calib,
-                &ViewConfig::default(),
+                views,
                 Clock::Recording,
                 PublishOptions {
                     shared_memory_mb: if shm { 128 } else { 0 },
@@ -208,29 +453,25 @@ fn one_run(
                 },
             )?;
             builder = builder.sink(Box::new(camera.sink()));
-            for _ in 0..args.subscribers {
-                let s = zenoh::open(subscriber_config(&endpoint, shm)?)
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("subscriber session: {e}"))?;
-                let seen = seen.clone();
-                let sub = s
-                    .declare_subscriber("fovea/bench/view/*")
-                    .callback(move |sample| {
-                        let bytes = sample.payload().to_bytes();
-                        if let Ok((h, _)) = ViewHeader::read(&bytes) {
-                            let view = sample.key_expr().as_str().rsplit('/').next();
-                            record(&seen, view.unwrap_or(""), h.published_unix_ns);
-                        }
-                    })
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("subscriber: {e}"))?;
-                subs.push(sub);
-                sessions.push(s);
+            if case.placement == Placement::Out {
+                children = Some(Children::spawn(
+                    args.subscribers,
+                    &endpoint,
+                    shm,
+                    &args.subscriber_zenoh,
+                )?);
+            } else {
+                for _ in 0..args.subscribers {
+                    let (s, sub) =
+                        subscriber(&endpoint, shm, &args.subscriber_zenoh, seen.clone())?;
+                    subs.push(sub);
+                    sessions.push(s);
+                }
             }
             sessions.push(session);
             _net = Some(camera);
             // Let the subscriptions reach the publisher before the first frame.
-            std::thread::sleep(Duration::from_millis(500));
+            std::thread::sleep(Duration::from_millis(700));
         }
     }
     let load = loadavg();
@@ -247,7 +488,7 @@ fn one_run(
             std::thread::spawn(move || {
                 while let Some(event) = sub.recv_timeout(Duration::from_secs(10)) {
                     match event {
-                        Event::Frame(v) => record(&seen, &v.view, v.published_unix_ns),
+                        Event::Frame(v) => record(&seen, &v.view, v.published_unix_ns, None),
                         Event::Status(fovea::pipeline::Status::Stopped) => break,
                         _ => {}
                     }
@@ -267,17 +508,22 @@ fn one_run(
         let _ = r.join();
     }
     let cpu = cpu_s() - cpu0;
-    drop(subs);
-    for s in sessions {
-        let _ = s.close().wait();
+    let mut s = std::mem::take(&mut *lock(&seen));
+    if let Some(children) = children {
+        s.merge(children.finish()?);
     }
-    let mut s = std::mem::take(
-        &mut *seen
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner),
-    );
-    s.all_ms.sort_by(f64::total_cmp);
-    s.whole_ms.sort_by(f64::total_cmp);
+    drop(subs);
+    for session in sessions {
+        let _ = session.close().wait();
+    }
+    for v in [
+        &mut s.all_ms,
+        &mut s.whole_ms,
+        &mut s.whole_sink_ms,
+        &mut s.whole_wire_ms,
+    ] {
+        v.sort_by(f64::total_cmp);
+    }
     let expected = stats.views_out * args.subscribers as u64;
     let sink_dropped = stats
         .sinks
@@ -285,54 +531,121 @@ fn one_run(
         .find(|k| k.name == "zenoh")
         .map_or(0, |k| k.dropped);
     Ok(Run {
-        input: input.rsplit('/').next().unwrap_or(input).to_string(),
-        output: match output {
+        input: case.name.to_string(),
+        output: match case.output {
             PixelKind::Gray8 => "GREY",
             PixelKind::Rgb8 => "Rgb8",
         },
-        transport,
+        transport: case.transport,
+        placement: case.placement,
+        fps_target: (!args.fast && args.fps > 0.0).then_some(args.fps),
         frames: stats.frames_out,
         subscribers: args.subscribers,
         views_published: stats.views_out,
         views_received: s.received,
         views_lost: expected.saturating_sub(s.received),
+        sink_dropped: sink_dropped * args.subscribers as u64,
         views_per_s: s.received as f64 / args.subscribers.max(1) as f64 / elapsed,
         fps: stats.frames_out as f64 / elapsed,
         added_ms_p50: percentile(&s.all_ms, 0.5),
         added_ms_p99: percentile(&s.all_ms, 0.99),
         whole_ms_p50: percentile(&s.whole_ms, 0.5),
         whole_ms_p99: percentile(&s.whole_ms, 0.99),
-        cpu_us_per_view: cpu * 1e6 / s.received.max(1) as f64,
-        sink_dropped,
+        whole_sink_ms_p50: percentile(&s.whole_sink_ms, 0.5),
+        whole_wire_ms_p50: percentile(&s.whole_wire_ms, 0.5),
+        cpu_us_per_view: (cpu + s.cpu_s) * 1e6 / s.received.max(1) as f64,
         load,
     })
 }
 
+fn parse_list<T: Copy>(what: &str, given: &[String], known: &[(&str, T)]) -> Result<Vec<T>> {
+    given
+        .iter()
+        .map(|g| {
+            known
+                .iter()
+                .find(|(name, _)| name.eq_ignore_ascii_case(g))
+                .map(|&(_, v)| v)
+                .ok_or_else(|| {
+                    let names: Vec<&str> = known.iter().map(|(n, _)| *n).collect();
+                    anyhow::anyhow!("{what}: {g:?}: expected {}", names.join(", "))
+                })
+        })
+        .collect()
+}
+
 pub fn run(args: NetArgs) -> Result<()> {
+    if let Some(endpoint) = &args.subscriber_of {
+        return run_child(endpoint, &args);
+    }
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
     anyhow::ensure!(
         (1..=16).contains(&args.subscribers),
         "--subscribers must be 1 to 16"
     );
-    let transports: Vec<Transport> = args
-        .transports
-        .iter()
-        .map(|t| match t.as_str() {
-            "channel" => Ok(Transport::Channel),
-            "tcp" => Ok(Transport::Tcp),
-            "shm" => Ok(Transport::Shm),
-            other => Err(anyhow::anyhow!(
-                "--transports: {other:?}: expected channel, tcp or shm"
-            )),
-        })
-        .collect::<Result<_>>()?;
+    anyhow::ensure!(
+        args.fps.is_finite() && (0.0..=1000.0).contains(&args.fps),
+        "--fps must be 0 (as recorded) to 1000"
+    );
+    let transports = parse_list(
+        "--transports",
+        &args.transports,
+        &[
+            ("channel", Transport::Channel),
+            ("tcp", Transport::Tcp),
+            ("shm", Transport::Shm),
+        ],
+    )?;
+    let placements = parse_list(
+        "--placement",
+        &args.placement,
+        &[("in", Placement::In), ("out", Placement::Out)],
+    )?;
+    let inputs = parse_list("--sizes", &args.sizes, &INPUTS)?;
+    let outputs = parse_list(
+        "--outputs",
+        &args.outputs,
+        &[("grey", PixelKind::Gray8), ("rgb8", PixelKind::Rgb8)],
+    )?;
+    let mut views = ViewConfig::default();
+    if !args.views.is_empty() {
+        let names: Vec<String> = views.views.iter().map(|v| v.name().to_string()).collect();
+        for v in &args.views {
+            anyhow::ensure!(
+                names.contains(v),
+                "--views: {v:?} is not a default view ({})",
+                names.join(", ")
+            );
+        }
+        views
+            .views
+            .retain(|v| args.views.iter().any(|n| n == v.name()));
+    }
     let calib = Calibration::load(&data_file(DEFAULT_CALIBRATION)?)?;
     let mut runs = Vec::new();
-    for input in INPUTS {
-        for output in [PixelKind::Gray8, PixelKind::Rgb8] {
-            for &t in &transports {
-                eprintln!("bench net: {input}, {output:?}, {t:?}");
-                runs.push(one_run(input, &calib, output, t, &args)?);
+    for &input in &inputs {
+        let name = INPUTS
+            .iter()
+            .find(|(_, p)| *p == input)
+            .map_or(input, |(n, _)| n);
+        for &output in &outputs {
+            for &transport in &transports {
+                let places: &[Placement] = if transport == Transport::Channel {
+                    &[Placement::Pipeline]
+                } else {
+                    &placements
+                };
+                for &placement in places {
+                    eprintln!("bench net: {name}, {output:?}, {transport:?}, {placement:?}");
+                    let case = Case {
+                        name,
+                        input,
+                        output,
+                        transport,
+                        placement,
+                    };
+                    runs.push(one_run(&case, &calib, &views, &args)?);
+                }
             }
         }
     }
@@ -344,13 +657,17 @@ pub fn run(args: NetArgs) -> Result<()> {
         "input",
         "output",
         "transport",
+        "subs",
         "fps",
         "views/s/sub",
         "lost",
+        "(sink)",
         "added p50 ms",
         "p99",
         "whole p50",
         "p99",
+        "(sink",
+        "wire)",
         "CPU µs/view",
         "load",
     ])];
@@ -359,27 +676,44 @@ pub fn run(args: NetArgs) -> Result<()> {
             r.input.clone(),
             r.output.into(),
             format!("{:?}", r.transport).to_lowercase(),
+            match r.placement {
+                Placement::Pipeline => "-".into(),
+                p => format!("{p:?}").to_lowercase(),
+            },
             format!("{:.1}", r.fps),
             format!("{:.1}", r.views_per_s),
             format!("{}", r.views_lost),
+            format!("{}", r.sink_dropped),
             ms(r.added_ms_p50),
             ms(r.added_ms_p99),
             ms(r.whole_ms_p50),
             ms(r.whole_ms_p99),
+            ms(r.whole_sink_ms_p50),
+            ms(r.whole_wire_ms_p50),
             format!("{:.0}", r.cpu_us_per_view),
             format!("{:.2}", r.load),
         ]);
     }
+    let pace = if args.fast {
+        "as fast as possible".to_string()
+    } else if args.fps > 0.0 {
+        format!("paced at {} fps", args.fps)
+    } else {
+        "paced as recorded (15 fps)".to_string()
+    };
+    let views_line = if args.views.is_empty() {
+        "the default views".to_string()
+    } else {
+        format!("views {}", args.views.join(","))
+    };
     print_out(&format!(
-        "{} subscribers, {} frames a run, {}; latency from the pipeline's publication to a \
-         subscriber's callback\n{}",
+        "{} subscribers (subs: in = sessions of this process, out = a process each), {} \
+         frames a run, {pace}, {views_line}; latency from the pipeline's publication to a \
+         subscriber's callback; lost = published × subscribers − received, (sink) = those \
+         the sink's channel dropped; whole split into (publication → the sink's send, the \
+         send → receive) p50\n{}",
         args.subscribers,
         args.frames,
-        if args.fast {
-            "as fast as possible"
-        } else {
-            "paced as recorded (15 fps)"
-        },
         table(&rows)
     ))
 }

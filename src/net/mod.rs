@@ -18,6 +18,6 @@ pub mod sink;
 
 pub use header::{Clock, HeaderError, ViewHeader};
 pub use sink::{
-    loopback_locator, open_session, subscriber_config, NetCamera, NetError, PublishOptions,
-    ZenohSink,
+    loopback_locator, open_session, subscriber_config, tune_publisher, NetCamera, NetError,
+    PublishOptions, ZenohSink,
 };

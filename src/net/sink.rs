@@ -131,17 +131,42 @@ pub enum NetError {
 /// would hold the sink 50 ms and so starve every other subscriber. 1 ms for both.
 pub const DROP_WAIT_US: u32 = 1000;
 
+/// Batches (of 64 KiB) in each peer's queue for the Data priority, the views' (Zenoh's
+/// default is 2, its maximum 16).
+///
+/// A view above 64 KiB is cut into fragments, one batch each, and a fragment that finds
+/// no free batch within [`DROP_WAIT_US`] drops the rest of its view. With 2 batches a
+/// 256 KiB view (5 fragments) can only be queued as fast as Zenoh's single transmit
+/// thread writes the batches before it to the socket, peer after peer: the sink waits,
+/// and any delay of that thread drops views. 16 batches (1 MiB a peer, allocated only
+/// when used) hold a whole frame's default GREY views and the 768 KiB Rgb8 `whole`: the
+/// sink queues a view for every peer without waiting, and only a peer that really does
+/// not keep up loses views.
+pub const DATA_QUEUE_BATCHES: u32 = 16;
+
+/// The publisher's transmit settings [`open_session`] puts into a configuration:
+/// [`DROP_WAIT_US`] for fragmented views, [`DATA_QUEUE_BATCHES`] for the Data priority.
+pub fn tune_publisher(config: &mut zenoh::Config) -> Result<(), NetError> {
+    let queue = "transport/link/tx/queue";
+    for (key, value) in [
+        (
+            format!("{queue}/congestion_control/drop/max_wait_before_drop_fragments"),
+            DROP_WAIT_US.to_string(),
+        ),
+        (format!("{queue}/size/data"), DATA_QUEUE_BATCHES.to_string()),
+    ] {
+        config
+            .insert_json5(&key, &value)
+            .map_err(|e| NetError::Session(format!("{key}: {e}")))?;
+    }
+    Ok(())
+}
+
 /// Open the daemon's Zenoh session (synchronously) from `config` (made by
 /// [`NetConfig::zenoh_config`](super::config::NetConfig::zenoh_config), whose security
-/// settings it keeps), with the drop deadline of fragmented views set to
-/// [`DROP_WAIT_US`].
+/// settings it keeps), with the transmit settings of [`tune_publisher`].
 pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
-    config
-        .insert_json5(
-            "transport/link/tx/queue/congestion_control/drop/max_wait_before_drop_fragments",
-            &DROP_WAIT_US.to_string(),
-        )
-        .map_err(|e| NetError::Session(format!("max_wait_before_drop_fragments: {e}")))?;
+    tune_publisher(&mut config)?;
     zenoh::open(config)
         .wait()
         .map_err(|e| NetError::Session(e.to_string()))
@@ -770,5 +795,43 @@ impl Sink for ZenohSink {
                 c.put_errors
             ),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn get(config: &zenoh::Config, key: &str) -> String {
+        config.get_json(key).unwrap_or_else(|e| format!("<{e}>"))
+    }
+
+    /// The daemon's session queues a frame's views for every peer (16 batches of the Data
+    /// priority, Zenoh's default 2) and gives up on a fragmented view after 1 ms (50 ms by
+    /// default), and changes nothing else of the queue.
+    #[test]
+    fn the_publisher_queues_16_batches_of_views_and_drops_fragments_after_1_ms() {
+        let mut config = zenoh::Config::default();
+        let q = "transport/link/tx/queue";
+        assert_eq!(get(&config, &format!("{q}/size/data")), "2");
+        tune_publisher(&mut config).unwrap();
+        assert_eq!(get(&config, &format!("{q}/size/data")), "16");
+        assert_eq!(
+            get(
+                &config,
+                &format!("{q}/congestion_control/drop/max_wait_before_drop_fragments")
+            ),
+            "1000"
+        );
+        for other in ["control", "real_time", "interactive_high", "data_low"] {
+            assert_eq!(get(&config, &format!("{q}/size/{other}")), "2", "{other}");
+        }
+        assert_eq!(
+            get(
+                &config,
+                &format!("{q}/congestion_control/drop/wait_before_drop")
+            ),
+            "1000"
+        );
     }
 }
