@@ -134,14 +134,17 @@ pub const DROP_WAIT_US: u32 = 1000;
 /// Batches (of 64 KiB) in each peer's queue for the Data priority, the views' (Zenoh's
 /// default is 2, its maximum 16).
 ///
-/// A view above 64 KiB is cut into fragments, one batch each, and a fragment that finds
-/// no free batch within [`DROP_WAIT_US`] drops the rest of its view. With 2 batches a
-/// 256 KiB view (5 fragments) can only be queued as fast as Zenoh's single transmit
-/// thread writes the batches before it to the socket, peer after peer: the sink waits,
-/// and any delay of that thread drops views. 16 batches (1 MiB a peer, allocated only
-/// when used) hold a whole frame's default GREY views and the 768 KiB Rgb8 `whole`: the
-/// sink queues a view for every peer without waiting, and only a peer that really does
-/// not keep up loses views.
+/// A view above 64 KiB is cut into fragments, one batch each, and a message (a
+/// fragment, or a whole small or shared-memory view: express, so one batch each too) that
+/// finds no free batch within [`DROP_WAIT_US`] is dropped, with the rest of its view. With
+/// 2 batches a frame's views can only be queued as fast as Zenoh's single transmit thread
+/// writes the batches before them, peer after peer, and any delay of that thread drops
+/// views. 16 batches (1 MiB a peer, allocated only when used) take a frame's views for
+/// every peer at once: measured at 30 fps to 4 subscribers (`fovea bench net`,
+/// benches/results/net-2026-12-18.txt), losses through shared memory went from 400 to 0
+/// in 8 runs and over TCP from 489 to 150 (only Rgb8, whose frames are larger than 1 MiB).
+/// A peer that really does not keep up still loses views, and holds the sink only for
+/// the bounded waits of [`DROP_WAIT_US`].
 pub const DATA_QUEUE_BATCHES: u32 = 16;
 
 /// The publisher's transmit settings [`open_session`] puts into a configuration:
