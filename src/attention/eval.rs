@@ -431,10 +431,14 @@ pub struct CostResult {
     pub stage_ms: f64,
     /// stage / views.
     pub ratio: f64,
-    /// The same stage working on the view reduced by 2 (`reduce: 2`), ms.
-    pub stage_reduced_ms: f64,
-    /// stage_reduced / views.
-    pub ratio_reduced: f64,
+    /// The stage's `reduce` setting.
+    pub reduce: usize,
+    /// The other one timed beside it (2 beside 1, else 1).
+    pub other_reduce: usize,
+    /// The same stage working with `other_reduce`, ms.
+    pub stage_other_ms: f64,
+    /// stage_other / views.
+    pub ratio_other: f64,
 }
 
 /// The synthetic WAF camera of `calib/example-waf.ron`, 1280 × 960.
@@ -470,8 +474,9 @@ pub fn measure_cost(config: &EvalConfig, frames: usize) -> Result<CostResult, Ev
     });
     let view = View::new(&polar_spec, &camera)?;
     let mut stage = Attention::new(PolarGrid::of_view(&view)?, &config.attention)?;
+    let other_reduce = if config.attention.reduce == 1 { 2 } else { 1 };
     let reduced = AttentionConfig {
-        reduce: 2,
+        reduce: other_reduce,
         ..config.attention.clone()
     };
     let mut stage_reduced = Attention::new(PolarGrid::of_view(&view)?, &reduced)?;
@@ -521,7 +526,9 @@ pub fn measure_cost(config: &EvalConfig, frames: usize) -> Result<CostResult, Ev
         views_ms: vm * 1e3,
         stage_ms: sm * 1e3,
         ratio: sm / vm,
-        stage_reduced_ms: rm * 1e3,
-        ratio_reduced: rm / vm,
+        reduce: config.attention.reduce,
+        other_reduce,
+        stage_other_ms: rm * 1e3,
+        ratio_other: rm / vm,
     })
 }

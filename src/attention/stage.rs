@@ -67,13 +67,14 @@ pub struct Attention {
     /// First cell row of the periphery.
     first_periphery: usize,
     fits: Vec<Fit>,
-    /// Per cell column of the current cell row: Lucas–Kanade sums and changes.
-    acc: Vec<[f32; 8]>,
-    /// One warped row of `prev`, and one row of gradients and residuals.
+    /// Per cell column of the current cell row: Lucas–Kanade sums and changes, and the
+    /// pixels they cover.
+    acc: Vec<[f32; LK_SUMS + 1]>,
+    /// The same sums per band column: sum `k` of column `x` at `k · w + x`.
+    colsum: Vec<f32>,
+    /// One warped row of `prev`, and one row of azimuthal gradients.
     warped: Vec<f32>,
     gx: Vec<f32>,
-    gy: Vec<f32>,
-    err: Vec<f32>,
     /// Residual-change threshold of every periphery cell row (ring), grey levels.
     row_tau: Vec<f64>,
     cells: Vec<CellMotion>,
@@ -83,6 +84,12 @@ pub struct Attention {
     members: Vec<usize>,
     events: Vec<MotionEvent>,
     event_members: Vec<(usize, usize)>,
+    /// An event's block matching: the previous frame's rows it reads, warped
+    /// ([`Attention::event_flow`]), the slot of every band row among them (`u32::MAX`:
+    /// none) and the band rows given a slot.
+    flow_rows: Vec<f32>,
+    flow_slot: Vec<u32>,
+    flow_touched: Vec<usize>,
     ego: EgoMotion,
     frames: u64,
     attention: Option<AttentionPoint>,
@@ -158,6 +165,143 @@ fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, o
             out[i] = wa * r0[x0] + wb * r0[0] + wc * r1[x0] + wd * r1[0];
             i += 1;
             x += 1;
+        }
+    }
+}
+
+/// An event's block-matching box: its largest width (columns) and the rows it uses at
+/// most (rows are subsampled beyond): bounded work per event.
+const FLOW_MAX_W: usize = 96;
+const FLOW_MAX_ROWS: usize = 32;
+
+/// Σ |a − b| over the common length, in eight lanes added at the end (one running sum
+/// would be a serial chain of f32 additions the compiler may not reorder or vectorise).
+fn sad(a: &[f32], b: &[f32]) -> f32 {
+    const L: usize = 8;
+    let n = a.len().min(b.len());
+    let (ac, at) = a[..n].as_chunks::<L>();
+    let (bc, bt) = b[..n].as_chunks::<L>();
+    let mut lanes = [0.0f32; L];
+    for (x, y) in ac.iter().zip(bc) {
+        for ((s, p), q) in lanes.iter_mut().zip(x).zip(y) {
+            *s += (p - q).abs();
+        }
+    }
+    let tail: f32 = at.iter().zip(bt).map(|(p, q)| (p - q).abs()).sum();
+    lanes.iter().sum::<f32>() + tail
+}
+
+/// The azimuthal gradient of a band row, columns wrapping around:
+/// `out[x] = (row[x + 1] − row[x − 1]) / 2`.
+fn gradient_x(row: &[f32], out: &mut [f32]) {
+    let w = row.len().min(out.len());
+    let (row, out) = (&row[..w], &mut out[..w]);
+    if w < 2 {
+        out.iter_mut().for_each(|g| *g = 0.0);
+        return;
+    }
+    out[0] = 0.5 * (row[1] - row[w - 1]);
+    out[w - 1] = 0.5 * (row[0] - row[w - 2]);
+    for ((g, l), r) in out[1..w - 1].iter_mut().zip(&row[..w - 2]).zip(&row[2..]) {
+        *g = 0.5 * (r - l);
+    }
+}
+
+/// The per-pixel sums of a cell's Lucas–Kanade step: gx², gx·gy, gy², gx·e, gy·e, |e|
+/// (e the residual against the warped previous frame) and the raw change |now − then|.
+const LK_SUMS: usize = 7;
+
+/// One band row as the Lucas–Kanade pass reads it (every slice `w` long).
+struct LkRow<'a> {
+    row: &'a [f32],
+    /// The rows above and below it (the row itself at the band's edges).
+    up: &'a [f32],
+    down: &'a [f32],
+    /// The previous frame moved by the ego-motion, on this row.
+    warped: &'a [f32],
+    /// The previous frame, unmoved, on this row.
+    before: &'a [f32],
+    /// The azimuthal gradient of `row`.
+    gx: &'a [f32],
+    /// 1 / the rows between `up` and `down`.
+    gy_norm: f32,
+}
+
+/// Add one row's [`LK_SUMS`] per-pixel terms to the per-column sums `sums` (sum `k` of
+/// column `x` at `k · w + x`). Eight columns at a time in fixed-size arrays: every
+/// operation is lane-wise, so the compiler keeps them in vector registers (a running sum
+/// per cell would be a serial chain of f32 additions it may not reorder).
+fn lk_row(p: &LkRow<'_>, sums: &mut [f32]) {
+    let w = p.row.len();
+    let inputs = [p.up, p.down, p.warped, p.before, p.gx];
+    if sums.len() < LK_SUMS * w || inputs.iter().any(|s| s.len() < w) {
+        return;
+    }
+    let term = |x: usize| -> [f32; LK_SUMS] {
+        let gx = p.gx[x];
+        let gy = (p.down[x] - p.up[x]) * p.gy_norm;
+        let e = p.row[x] - p.warped[x];
+        [
+            gx * gx,
+            gx * gy,
+            gy * gy,
+            gx * e,
+            gy * e,
+            e.abs(),
+            (p.row[x] - p.before[x]).abs(),
+        ]
+    };
+    const L: usize = 8;
+    let full = w / L * L;
+    let (row, _) = p.row[..full].as_chunks::<L>();
+    let (up, _) = p.up[..full].as_chunks::<L>();
+    let (down, _) = p.down[..full].as_chunks::<L>();
+    let (warped, _) = p.warped[..full].as_chunks::<L>();
+    let (before, _) = p.before[..full].as_chunks::<L>();
+    let (gxs, _) = p.gx[..full].as_chunks::<L>();
+    let mut out: [&mut [[f32; L]]; LK_SUMS] = Default::default();
+    let mut rest = &mut sums[..LK_SUMS * w];
+    for o in out.iter_mut() {
+        let (head, tail) = rest.split_at_mut(w);
+        *o = head[..full].as_chunks_mut::<L>().0;
+        rest = tail;
+    }
+    let n = row.len();
+    let [s0, s1, s2, s3, s4, s5, s6] = out;
+    let (s0, s1, s2, s3, s4, s5, s6) = (
+        &mut s0[..n],
+        &mut s1[..n],
+        &mut s2[..n],
+        &mut s3[..n],
+        &mut s4[..n],
+        &mut s5[..n],
+        &mut s6[..n],
+    );
+    let (up, down, warped, before, gxs) =
+        (&up[..n], &down[..n], &warped[..n], &before[..n], &gxs[..n]);
+    for i in 0..n {
+        let (r, u, d, j, b, g) = (row[i], up[i], down[i], warped[i], before[i], gxs[i]);
+        let mut gy = [0.0f32; L];
+        let mut e = [0.0f32; L];
+        let mut chg = [0.0f32; L];
+        for l in 0..L {
+            gy[l] = (d[l] - u[l]) * p.gy_norm;
+            e[l] = r[l] - j[l];
+            chg[l] = (r[l] - b[l]).abs();
+        }
+        for l in 0..L {
+            s0[i][l] += g[l] * g[l];
+            s1[i][l] += g[l] * gy[l];
+            s2[i][l] += gy[l] * gy[l];
+            s3[i][l] += g[l] * e[l];
+            s4[i][l] += gy[l] * e[l];
+            s5[i][l] += e[l].abs();
+            s6[i][l] += chg[l];
+        }
+    }
+    for x in full..w {
+        for (k, t) in term(x).into_iter().enumerate() {
+            sums[k * w + x] += t;
         }
     }
 }
@@ -311,6 +455,10 @@ impl Attention {
             })
             .collect();
         let dphi = grid.dphi() * k1 as f64;
+        // Block matching reads displacements up to its radius + 1, on at most
+        // FLOW_MAX_ROWS rows of the box: the rows it warps are fewer than either bound.
+        let flow_pad = (c.search_px / k1).max(1) + 1;
+        let flow_pool_rows = bh.min(FLOW_MAX_ROWS * (2 * flow_pad + 1));
         let mut stage = Attention {
             grid,
             k1,
@@ -337,12 +485,11 @@ impl Attention {
             cx,
             zone,
             fits: vec![Fit::default(); n_cells],
-            acc: vec![[0.0; 8]; ncx],
+            acc: vec![[0.0; LK_SUMS + 1]; ncx],
+            colsum: vec![0.0; LK_SUMS * w],
             row_tau: vec![0.0; n_periphery / ncx],
             warped: vec![0.0; w],
             gx: vec![0.0; w],
-            gy: vec![0.0; w],
-            err: vec![0.0; w],
             cells: vec![CellMotion::default(); n_periphery],
             scratch: Vec::with_capacity(n_cells),
             labels: vec![0; n_periphery],
@@ -350,6 +497,9 @@ impl Attention {
             members: vec![0; n_periphery],
             events: Vec::with_capacity(config.max_events),
             event_members: Vec::with_capacity(config.max_events),
+            flow_rows: vec![0.0; flow_pool_rows * (FLOW_MAX_W + 2 * flow_pad)],
+            flow_slot: vec![u32::MAX; bh],
+            flow_touched: Vec::with_capacity(flow_pool_rows),
             ego: EgoMotion::default(),
             frames: 0,
             attention: None,
@@ -457,7 +607,11 @@ impl Attention {
             for dy in 0..k1 {
                 let row = &data[(self.y0 + y * k1 + dy) * stride..];
                 let row = &row[..(w * k1) * ch];
-                if k1 == 2 && ch == 1 {
+                if k1 == 1 && ch == 1 {
+                    for (o, &p) in out.iter_mut().zip(row) {
+                        *o += f32::from(p);
+                    }
+                } else if k1 == 2 && ch == 1 {
                     for (o, p) in out.iter_mut().zip(row.chunks_exact(2)) {
                         *o += f32::from(p[0]) + f32::from(p[1]);
                     }
@@ -534,12 +688,7 @@ impl Attention {
             let warped = &mut self.warped[..w2];
             warp_range(&self.prev2, w2, h2, ys, shift2, 0, warped);
             let row = &self.cur2[j * w2..(j + 1) * w2];
-            let sum: f32 = row
-                .iter()
-                .zip(warped.iter())
-                .map(|(a, b)| (a - b).abs())
-                .sum();
-            acc += f64::from(sum);
+            acc += f64::from(sad(row, warped));
             n += w2;
         }
         if n == 0 {
@@ -650,7 +799,9 @@ impl Attention {
             return;
         }
         let shift2 = self.ego.dphi / self.dphi / self.k as f64;
-        let mut m = [0.0f64; 5];
+        // The per-cell pass's sums over the whole reduced band (the change terms unused).
+        let sums = &mut self.colsum[..LK_SUMS * w2];
+        sums.iter_mut().for_each(|s| *s = 0.0);
         for j in 1..h2 - 1 {
             let ys = self.src_row2[j];
             if !(ys >= 0.0 && ys <= (h2 - 1) as f32) {
@@ -660,31 +811,29 @@ impl Attention {
             if du.is_nan() || du <= 0.0 {
                 continue;
             }
-            let q = (1.0 / du) as f32;
             warp_range(&self.prev2, w2, h2, ys, shift2, 0, &mut self.warped[..w2]);
             let row = &self.cur2[j * w2..(j + 1) * w2];
-            let (up, down) = (
-                &self.cur2[(j - 1) * w2..j * w2],
-                &self.cur2[(j + 1) * w2..(j + 2) * w2],
+            gradient_x(row, &mut self.gx[..w2]);
+            lk_row(
+                &LkRow {
+                    row,
+                    up: &self.cur2[(j - 1) * w2..j * w2],
+                    down: &self.cur2[(j + 1) * w2..(j + 2) * w2],
+                    warped: &self.warped[..w2],
+                    before: row,
+                    gx: &self.gx[..w2],
+                    // The gradient per unit of u: per row, over the rows per u.
+                    gy_norm: (0.5 / du) as f32,
+                },
+                &mut self.colsum[..LK_SUMS * w2],
             );
-            let mut a = [0.0f32; 5];
-            for x in 0..w2 {
-                let (l, r) = (
-                    if x == 0 { w2 - 1 } else { x - 1 },
-                    if x + 1 == w2 { 0 } else { x + 1 },
-                );
-                let gx = 0.5 * (row[r] - row[l]);
-                let gq = 0.5 * (down[x] - up[x]) * q;
-                let e = row[x] - self.warped[x];
-                a[0] += gx * gx;
-                a[1] += gx * gq;
-                a[2] += gq * gq;
-                a[3] += gx * e;
-                a[4] += gq * e;
-            }
-            for (s, v) in m.iter_mut().zip(a) {
-                *s += f64::from(v);
-            }
+        }
+        let mut m = [0.0f64; 5];
+        for (k, s) in m.iter_mut().enumerate() {
+            *s = self.colsum[k * w2..(k + 1) * w2]
+                .iter()
+                .map(|&v| f64::from(v))
+                .sum();
         }
         let det = m[0] * m[2] - m[1] * m[1];
         if det.is_nan() || det <= 1e-9 * (m[0] * m[2]).max(1e-30) {
@@ -701,14 +850,17 @@ impl Attention {
     }
 
     /// One Lucas–Kanade step per band cell around the current ego-motion, on every
-    /// `step`-th row; also the raw and residual change.
+    /// `step`-th row; also the raw and residual change. While the rows of a cell row go
+    /// by, the sums are kept per band column ([`lk_row`]: lane-wise, vectorised); each cell
+    /// adds its columns once per cell row.
     fn lk_pass(&mut self, step: usize) {
         self.set_scale_rows(self.ego.scale, true);
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
         let ncx = self.cx.len() - 1;
         for r in 0..self.cy.len() - 1 {
-            self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
+            self.colsum.iter_mut().for_each(|s| *s = 0.0);
+            let mut rows = 0usize;
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
                 let ys = self.src_row[y];
                 if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
@@ -716,53 +868,30 @@ impl Attention {
                 }
                 warp_range(&self.prev, w, bh, ys, shift, 0, &mut self.warped);
                 let (up, down) = (y.saturating_sub(1), (y + 1).min(bh - 1));
-                let gy_norm = 1.0 / (down - up).max(1) as f32;
                 let row = &self.cur[y * w..(y + 1) * w];
-                let (row_up, row_down) = (
-                    &self.cur[up * w..(up + 1) * w],
-                    &self.cur[down * w..(down + 1) * w],
+                gradient_x(row, &mut self.gx);
+                lk_row(
+                    &LkRow {
+                        row,
+                        up: &self.cur[up * w..(up + 1) * w],
+                        down: &self.cur[down * w..(down + 1) * w],
+                        warped: &self.warped,
+                        before: &self.prev[y * w..(y + 1) * w],
+                        gx: &self.gx,
+                        gy_norm: 1.0 / (down - up).max(1) as f32,
+                    },
+                    &mut self.colsum,
                 );
-                // gx, gy, e in three row buffers (wrapping gx at both ends).
-                self.gx[0] = 0.5 * (row[1] - row[w - 1]);
-                self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
-                for ((g, l), rr) in self.gx[1..w - 1]
-                    .iter_mut()
-                    .zip(&row[..w - 2])
-                    .zip(&row[2..])
-                {
-                    *g = 0.5 * (rr - l);
+                rows += 1;
+            }
+            for c in 0..ncx {
+                let (xa, xb) = (self.cx[c], self.cx[c + 1]);
+                let mut a = [0.0f32; LK_SUMS + 1];
+                for (k, s) in a.iter_mut().take(LK_SUMS).enumerate() {
+                    *s = self.colsum[k * w + xa..k * w + xb].iter().sum();
                 }
-                for ((g, d), u) in self.gy.iter_mut().zip(row_down).zip(row_up) {
-                    *g = (d - u) * gy_norm;
-                }
-                for ((e, c), j) in self.err.iter_mut().zip(row).zip(&self.warped) {
-                    *e = c - j;
-                }
-                let before = &self.prev[y * w..(y + 1) * w];
-                for c in 0..ncx {
-                    let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                    let mut a = [0.0f32; 8];
-                    for ((((gx, gy), e), now), then) in self.gx[xa..xb]
-                        .iter()
-                        .zip(&self.gy[xa..xb])
-                        .zip(&self.err[xa..xb])
-                        .zip(&row[xa..xb])
-                        .zip(&before[xa..xb])
-                    {
-                        a[0] += gx * gx;
-                        a[1] += gx * gy;
-                        a[2] += gy * gy;
-                        a[3] += gx * e;
-                        a[4] += gy * e;
-                        a[5] += e.abs();
-                        a[6] += (now - then).abs();
-                    }
-                    a[7] = (xb - xa) as f32;
-                    let acc = &mut self.acc[c];
-                    for (s, v) in acc.iter_mut().zip(a) {
-                        *s += v;
-                    }
-                }
+                a[LK_SUMS] = (rows * (xb - xa)) as f32;
+                self.acc[c] = a;
             }
             for c in 0..ncx {
                 let [a, b, cc, bx, by, res, chg, n] = self.acc[c];
@@ -992,11 +1121,11 @@ impl Attention {
     /// box, not cell by cell: a cell of a textured object sees a few pixels of a periodic
     /// or edge-only pattern whose best match can be off by a period or point backwards;
     /// the box holds the object in both frames, so its own displacement wins.
-    fn event_flow(&self, start: usize, end: usize) -> (f64, f64) {
-        /// The box's largest width (columns) and the rows it uses at most (rows are
-        /// subsampled beyond): bounded work per event.
-        const MAX_W: usize = 96;
-        const MAX_ROWS: usize = 32;
+    ///
+    /// Every row of the previous frame a displacement reads is warped once, `FLOW_PAD`
+    /// columns wider on each side (a whole-column displacement is then an offset into
+    /// it), so a cost is a sum of absolute differences of two buffers.
+    fn event_flow(&mut self, start: usize, end: usize) -> (f64, f64) {
         let ncx = self.cx.len() - 1;
         let (w, bh) = (self.w, self.bh);
         let Some(&first) = self.members.get(start) else {
@@ -1022,6 +1151,286 @@ impl Attention {
                 self.cx[c + 1] - self.cx[c]
             })
             .sum();
+        if bw > FLOW_MAX_W {
+            xa = (xa + (bw - FLOW_MAX_W) / 2) % w;
+            bw = FLOW_MAX_W;
+        }
+        let bw = bw.min(w);
+        if ya >= yb || bw == 0 {
+            return (0.0, 0.0);
+        }
+        let row_step = (yb - ya).div_ceil(FLOW_MAX_ROWS).max(1);
+        let rows = (yb - ya).div_ceil(row_step);
+        let shift = self.ego.dphi / self.dphi;
+        let b = self.flow_radius() as isize;
+        // Displacements up to b + 1 are read (the parabola's neighbours of the best).
+        let pad = b as usize + 1;
+        let pw = bw + 2 * pad;
+        // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
+        let mut now = [[0.0f32; FLOW_MAX_W]; FLOW_MAX_ROWS];
+        for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
+            warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+        }
+        // The previous frame's rows, warped by the ego-motion and `pad` columns wider on
+        // both sides: slot of band row yy in `flow_slot` (u32::MAX: not read, or outside
+        // the band's image), its pixels at `flow_rows[slot · pw..]`, pixel j showing
+        // prev(xa − pad + j − shift).
+        let x_left = (xa as isize - pad as isize).rem_euclid(w as isize) as usize;
+        let mut used = 0usize;
+        for y in (ya..yb).step_by(row_step) {
+            for dy in -(pad as isize)..=pad as isize {
+                let yy = y as isize - dy;
+                if yy < 0 || yy >= bh as isize {
+                    continue;
+                }
+                let yy = yy as usize;
+                if self.flow_slot[yy] != u32::MAX {
+                    continue;
+                }
+                let ys = self.src_row[yy];
+                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                    continue;
+                }
+                let Some(out) = self.flow_rows.get_mut(used * pw..(used + 1) * pw) else {
+                    continue;
+                };
+                warp_range(&self.prev, w, bh, ys, shift, x_left, out);
+                self.flow_slot[yy] = used as u32;
+                self.flow_touched.push(yy);
+                used += 1;
+            }
+        }
+        let (flow_rows, flow_slot) = (&self.flow_rows, &self.flow_slot);
+        let cost = |dx: isize, dy: isize| {
+            let (mut acc, mut n) = (0.0f32, 0usize);
+            let off = (pad as isize - dx) as usize;
+            for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
+                let yy = y as isize - dy;
+                let Some(&slot) = usize::try_from(yy).ok().and_then(|yy| flow_slot.get(yy)) else {
+                    continue;
+                };
+                if slot == u32::MAX {
+                    continue;
+                }
+                let at = slot as usize * pw + off;
+                let Some(then) = flow_rows.get(at..at + bw) else {
+                    continue;
+                };
+                acc += sad(&now[..bw], then);
+                n += bw;
+            }
+            if n * 2 < rows * bw {
+                f64::INFINITY
+            } else {
+                f64::from(acc) / n as f64
+            }
+        };
+        // Every other displacement, then the neighbours of the best.
+        let mut best = (f64::INFINITY, 0isize, 0isize);
+        for dy in (-b..=b).step_by(2) {
+            for dx in (-b..=b).step_by(2) {
+                let v = cost(dx, dy);
+                if v < best.0 {
+                    best = (v, dx, dy);
+                }
+            }
+        }
+        let (cx0, cy0) = (best.1, best.2);
+        for dy in cy0 - 1..=cy0 + 1 {
+            for dx in cx0 - 1..=cx0 + 1 {
+                if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
+                    let v = cost(dx, dy);
+                    if v < best.0 {
+                        best = (v, dx, dy);
+                    }
+                }
+            }
+        }
+        let flow = if best.0.is_finite() {
+            let (_, bx, by) = best;
+            let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
+            let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+            let mid = ((ya + yb) / 2).min(bh - 1);
+            (fy * self.dtheta[mid], fx * self.dphi)
+        } else {
+            (0.0, 0.0)
+        };
+        for yy in self.flow_touched.drain(..) {
+            if let Some(s) = self.flow_slot.get_mut(yy) {
+                *s = u32::MAX;
+            }
+        }
+        flow
+    }
+
+    /// The block-matching search radius in working pixels.
+    fn flow_radius(&self) -> usize {
+        (self.config.search_px / self.k1).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::remap::ImageRef;
+
+    /// A deterministic texture value of band pixel (x, y).
+    fn tex(x: f64, y: f64) -> f64 {
+        128.0 + 70.0 * (x * 0.37).sin() * (y * 0.23).cos() + 40.0 * (x * 0.11 + y * 0.31).sin()
+    }
+
+    fn rng(state: &mut u64) -> f32 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 40) as f32 / (1u64 << 24) as f32 * 255.0
+    }
+
+    #[test]
+    fn sad_is_the_sum_of_absolute_differences_at_every_length() {
+        let mut s = 7u64;
+        for n in 0..40 {
+            let a: Vec<f32> = (0..n).map(|_| rng(&mut s)).collect();
+            let b: Vec<f32> = (0..n + 3).map(|_| rng(&mut s)).collect();
+            let naive: f64 = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| f64::from((p - q).abs()))
+                .sum();
+            let got = f64::from(sad(&a, &b));
+            assert!(
+                (got - naive).abs() <= 1e-4 * naive.max(1.0),
+                "n {n}: {got} vs {naive}"
+            );
+        }
+    }
+
+    #[test]
+    fn lk_row_adds_every_columns_terms() {
+        let mut s = 11u64;
+        for w in [3usize, 8, 13, 37, 64] {
+            let mut v = |n: usize| (0..n).map(|_| rng(&mut s)).collect::<Vec<f32>>();
+            let (row, up, down, warped, before, gx) = (v(w), v(w), v(w), v(w), v(w), v(w));
+            let start: Vec<f32> = v(LK_SUMS * w);
+            let mut sums = start.clone();
+            let norm = 0.5;
+            lk_row(
+                &LkRow {
+                    row: &row,
+                    up: &up,
+                    down: &down,
+                    warped: &warped,
+                    before: &before,
+                    gx: &gx,
+                    gy_norm: norm,
+                },
+                &mut sums,
+            );
+            for x in 0..w {
+                let (g, gy) = (f64::from(gx[x]), f64::from((down[x] - up[x]) * norm));
+                let e = f64::from(row[x] - warped[x]);
+                let terms = [
+                    g * g,
+                    g * gy,
+                    gy * gy,
+                    g * e,
+                    gy * e,
+                    e.abs(),
+                    f64::from((row[x] - before[x]).abs()),
+                ];
+                for (k, t) in terms.iter().enumerate() {
+                    let want = f64::from(start[k * w + x]) + t;
+                    let got = f64::from(sums[k * w + x]);
+                    assert!(
+                        (got - want).abs() <= 1e-3 * want.abs().max(1.0),
+                        "w {w} x {x} sum {k}: {got} vs {want}"
+                    );
+                }
+            }
+        }
+    }
+
+    /// A textured pinhole-grid frame; with `moved`, the box of rows 70..100 and columns
+    /// 40..80 shows the texture `moved` (columns, rows) further on.
+    fn frame(w: usize, h: usize, moved: Option<(f64, f64)>) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let inside = (40.0..80.0).contains(&x) && (70.0..100.0).contains(&y);
+                let (dx, dy) = moved.filter(|_| inside).unwrap_or((0.0, 0.0));
+                tex(x - dx, y - dy).round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn block_matching_on_shared_rows_gives_the_flow_of_warping_every_cost_again() {
+        let (w, h) = (256, 128);
+        for moved in [(2.0, 1.0), (-3.0, 2.0), (1.0, -2.0)] {
+            let grid = PolarGrid::pinhole(w, h, 60f64.to_radians()).unwrap();
+            let mut stage = Attention::new(grid, &AttentionConfig::default()).unwrap();
+            let a = frame(w, h, None);
+            let b = frame(w, h, Some(moved));
+            stage
+                .process(&ImageRef::packed(&a, w, h, PixelKind::Gray8).unwrap())
+                .unwrap();
+            let events = stage
+                .process(&ImageRef::packed(&b, w, h, PixelKind::Gray8).unwrap())
+                .unwrap()
+                .events
+                .len();
+            assert!(events > 0, "the moved box is an event ({moved:?})");
+            for e in 0..events {
+                let (start, end) = stage.event_members[e];
+                let (ft, fp) = event_flow_reference(&stage, start, end);
+                let ev = stage.events[e];
+                assert!(
+                    (ev.flow_theta - ft).abs() < 1e-6 && (ev.flow_phi - fp).abs() < 1e-6,
+                    "{moved:?}, event {e}: ({}, {}) against ({ft}, {fp})",
+                    ev.flow_theta,
+                    ev.flow_phi
+                );
+            }
+            // The strongest event moves the way the box did.
+            let ev = stage.events[0];
+            assert!(ev.flow_phi * moved.0 > 0.0, "{moved:?}: {ev:?}");
+            assert!(ev.flow_theta * moved.1 > 0.0, "{moved:?}: {ev:?}");
+        }
+    }
+
+    /// The block matching as it was before the warped rows were shared: every cost warps
+    /// its rows again.
+    fn event_flow_reference(st: &Attention, start: usize, end: usize) -> (f64, f64) {
+        let this = st;
+        /// The box's largest width (columns) and the rows it uses at most (rows are
+        /// subsampled beyond): bounded work per event.
+        const MAX_W: usize = 96;
+        const MAX_ROWS: usize = 32;
+        let ncx = this.cx.len() - 1;
+        let (w, bh) = (this.w, this.bh);
+        let Some(&first) = this.members.get(start) else {
+            return (0.0, 0.0);
+        };
+        let c_ref = (first % ncx) as isize;
+        let half = (ncx / 2) as isize;
+        let (mut dmin, mut dmax) = (0isize, 0isize);
+        let (mut ya, mut yb) = (usize::MAX, 0usize);
+        for &i in &this.members[start..end] {
+            let r = this.first_periphery + i / ncx;
+            ya = ya.min(this.cy[r]);
+            yb = yb.max(this.cy[r + 1]);
+            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
+        let mut xa = this.cx[c_first];
+        let mut bw: usize = (dmin..=dmax)
+            .map(|d| {
+                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
+                this.cx[c + 1] - this.cx[c]
+            })
+            .sum();
         if bw > MAX_W {
             xa = (xa + (bw - MAX_W) / 2) % w;
             bw = MAX_W;
@@ -1032,12 +1441,12 @@ impl Attention {
         }
         let row_step = (yb - ya).div_ceil(MAX_ROWS).max(1);
         let rows = (yb - ya).div_ceil(row_step);
-        let shift = self.ego.dphi / self.dphi;
-        let b = (self.config.search_px / self.k1).max(1) as isize;
+        let shift = this.ego.dphi / this.dphi;
+        let b = (this.config.search_px / this.k1).max(1) as isize;
         // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
         let mut now = [[0.0f32; MAX_W]; MAX_ROWS];
         for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
-            warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+            warp_range(&this.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
         }
         let mut then = [0.0f32; MAX_W];
         let cost =
@@ -1048,12 +1457,12 @@ impl Attention {
                     if yy < 0 || yy >= bh as isize {
                         continue;
                     }
-                    let ys = self.src_row[yy as usize];
+                    let ys = this.src_row[yy as usize];
                     if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
                         continue;
                     }
                     let shifted = shift + dx as f64;
-                    warp_range(&self.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
+                    warp_range(&this.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
                     acc += now[..bw]
                         .iter()
                         .zip(&then[..bw])
@@ -1105,6 +1514,6 @@ impl Attention {
                 cost(bx, by + 1, &now, &mut then),
             );
         let mid = ((ya + yb) / 2).min(bh - 1);
-        (fy * self.dtheta[mid], fx * self.dphi)
+        (fy * this.dtheta[mid], fx * this.dphi)
     }
 }

@@ -19,6 +19,9 @@ pub struct AttentionArgs {
     /// Frames timed for the cost at 1280×960 (0: skip the cost).
     #[arg(long, default_value_t = 30)]
     cost_frames: usize,
+    /// The stage's `reduce` setting (1–4; default: the library's default).
+    #[arg(long)]
+    reduce: Option<usize>,
     /// Print the figures as JSON.
     #[arg(long)]
     json: bool,
@@ -50,11 +53,14 @@ pub fn run(args: AttentionArgs) -> Result<()> {
         "--frames {}: give 2 to 10000 frames per case",
         args.frames
     );
-    let config = EvalConfig {
+    let mut config = EvalConfig {
         size: parse_size(&args.size)?,
         frames: args.frames,
         ..EvalConfig::default()
     };
+    if let Some(reduce) = args.reduce {
+        config.attention.reduce = reduce;
+    }
     let mut cases = Vec::new();
     for motion in CameraMotion::ALL {
         for object in [true, false] {
@@ -116,10 +122,11 @@ pub fn run(args: AttentionArgs) -> Result<()> {
     }
     let (w, h) = config.size;
     let mut text = format!(
-        "attention stage, {w}×{h} WAF camera, {} frames per case at {} fps, read noise σ {}; \
+        "attention stage (reduce {}), {w}×{h} WAF camera, {} frames per case at {} fps, read noise σ {}; \
          patch at θ {}°, φ {}° moving sideways {} units/frame at distance {}; forward {} \
          units/frame towards a plane at {}; roll {}°/frame; a detection is an attention point \
          within {}° of the patch\n",
+        config.attention.reduce,
         config.frames,
         config.fps,
         config.noise_sigma,
@@ -136,16 +143,18 @@ pub fn run(args: AttentionArgs) -> Result<()> {
     if let Some(c) = &cost {
         text.push_str(&format!(
             "cost at {}×{}: the default views {:.3} ms per frame (median of {} frames, one \
-             core, decode excluded); the stage on the polar view {:.3} ms = {:.1} % of it \
-             (reduce 2: {:.3} ms = {:.1} %)\n",
+             core, decode excluded); the stage on the polar view (reduce {}) {:.3} ms = \
+             {:.1} % of it (reduce {}: {:.3} ms = {:.1} %)\n",
             c.size.0,
             c.size.1,
             c.views_ms,
             c.frames,
+            c.reduce,
             c.stage_ms,
             100.0 * c.ratio,
-            c.stage_reduced_ms,
-            100.0 * c.ratio_reduced
+            c.other_reduce,
+            c.stage_other_ms,
+            100.0 * c.ratio_other
         ));
     }
     print_out(&text)
