@@ -67,14 +67,13 @@ pub struct Attention {
     /// First cell row of the periphery.
     first_periphery: usize,
     fits: Vec<Fit>,
-    /// Per cell column of the current cell row: Lucas–Kanade sums and changes, and the
-    /// pixels they cover.
-    acc: Vec<[f32; LK_SUMS + 1]>,
-    /// The same sums per band column: sum `k` of column `x` at `k · w + x`.
-    colsum: Vec<f32>,
-    /// One warped row of `prev`, and one row of azimuthal gradients.
+    /// Per cell column of the current cell row: Lucas–Kanade sums and changes.
+    acc: Vec<[f32; 8]>,
+    /// One warped row of `prev`, and one row of gradients and residuals.
     warped: Vec<f32>,
     gx: Vec<f32>,
+    gy: Vec<f32>,
+    err: Vec<f32>,
     /// Residual-change threshold of every periphery cell row (ring), grey levels.
     row_tau: Vec<f64>,
     cells: Vec<CellMotion>,
@@ -189,121 +188,6 @@ fn sad(a: &[f32], b: &[f32]) -> f32 {
     }
     let tail: f32 = at.iter().zip(bt).map(|(p, q)| (p - q).abs()).sum();
     lanes.iter().sum::<f32>() + tail
-}
-
-/// The azimuthal gradient of a band row, columns wrapping around:
-/// `out[x] = (row[x + 1] − row[x − 1]) / 2`.
-fn gradient_x(row: &[f32], out: &mut [f32]) {
-    let w = row.len().min(out.len());
-    let (row, out) = (&row[..w], &mut out[..w]);
-    if w < 2 {
-        out.iter_mut().for_each(|g| *g = 0.0);
-        return;
-    }
-    out[0] = 0.5 * (row[1] - row[w - 1]);
-    out[w - 1] = 0.5 * (row[0] - row[w - 2]);
-    for ((g, l), r) in out[1..w - 1].iter_mut().zip(&row[..w - 2]).zip(&row[2..]) {
-        *g = 0.5 * (r - l);
-    }
-}
-
-/// The per-pixel sums of a cell's Lucas–Kanade step: gx², gx·gy, gy², gx·e, gy·e, |e|
-/// (e the residual against the warped previous frame) and the raw change |now − then|.
-const LK_SUMS: usize = 7;
-
-/// One band row as the Lucas–Kanade pass reads it (every slice `w` long).
-struct LkRow<'a> {
-    row: &'a [f32],
-    /// The rows above and below it (the row itself at the band's edges).
-    up: &'a [f32],
-    down: &'a [f32],
-    /// The previous frame moved by the ego-motion, on this row.
-    warped: &'a [f32],
-    /// The previous frame, unmoved, on this row.
-    before: &'a [f32],
-    /// The azimuthal gradient of `row`.
-    gx: &'a [f32],
-    /// 1 / the rows between `up` and `down`.
-    gy_norm: f32,
-}
-
-/// Add one row's [`LK_SUMS`] per-pixel terms to the per-column sums `sums` (sum `k` of
-/// column `x` at `k · w + x`). Eight columns at a time in fixed-size arrays: every
-/// operation is lane-wise, so the compiler keeps them in vector registers (a running sum
-/// per cell would be a serial chain of f32 additions it may not reorder).
-fn lk_row(p: &LkRow<'_>, sums: &mut [f32]) {
-    let w = p.row.len();
-    let inputs = [p.up, p.down, p.warped, p.before, p.gx];
-    if sums.len() < LK_SUMS * w || inputs.iter().any(|s| s.len() < w) {
-        return;
-    }
-    let term = |x: usize| -> [f32; LK_SUMS] {
-        let gx = p.gx[x];
-        let gy = (p.down[x] - p.up[x]) * p.gy_norm;
-        let e = p.row[x] - p.warped[x];
-        [
-            gx * gx,
-            gx * gy,
-            gy * gy,
-            gx * e,
-            gy * e,
-            e.abs(),
-            (p.row[x] - p.before[x]).abs(),
-        ]
-    };
-    const L: usize = 8;
-    let full = w / L * L;
-    let (row, _) = p.row[..full].as_chunks::<L>();
-    let (up, _) = p.up[..full].as_chunks::<L>();
-    let (down, _) = p.down[..full].as_chunks::<L>();
-    let (warped, _) = p.warped[..full].as_chunks::<L>();
-    let (before, _) = p.before[..full].as_chunks::<L>();
-    let (gxs, _) = p.gx[..full].as_chunks::<L>();
-    let mut out: [&mut [[f32; L]]; LK_SUMS] = Default::default();
-    let mut rest = &mut sums[..LK_SUMS * w];
-    for o in out.iter_mut() {
-        let (head, tail) = rest.split_at_mut(w);
-        *o = head[..full].as_chunks_mut::<L>().0;
-        rest = tail;
-    }
-    let n = row.len();
-    let [s0, s1, s2, s3, s4, s5, s6] = out;
-    let (s0, s1, s2, s3, s4, s5, s6) = (
-        &mut s0[..n],
-        &mut s1[..n],
-        &mut s2[..n],
-        &mut s3[..n],
-        &mut s4[..n],
-        &mut s5[..n],
-        &mut s6[..n],
-    );
-    let (up, down, warped, before, gxs) =
-        (&up[..n], &down[..n], &warped[..n], &before[..n], &gxs[..n]);
-    for i in 0..n {
-        let (r, u, d, j, b, g) = (row[i], up[i], down[i], warped[i], before[i], gxs[i]);
-        let mut gy = [0.0f32; L];
-        let mut e = [0.0f32; L];
-        let mut chg = [0.0f32; L];
-        for l in 0..L {
-            gy[l] = (d[l] - u[l]) * p.gy_norm;
-            e[l] = r[l] - j[l];
-            chg[l] = (r[l] - b[l]).abs();
-        }
-        for l in 0..L {
-            s0[i][l] += g[l] * g[l];
-            s1[i][l] += g[l] * gy[l];
-            s2[i][l] += gy[l] * gy[l];
-            s3[i][l] += g[l] * e[l];
-            s4[i][l] += gy[l] * e[l];
-            s5[i][l] += e[l].abs();
-            s6[i][l] += chg[l];
-        }
-    }
-    for x in full..w {
-        for (k, t) in term(x).into_iter().enumerate() {
-            sums[k * w + x] += t;
-        }
-    }
 }
 
 impl Attention {
@@ -485,11 +369,12 @@ impl Attention {
             cx,
             zone,
             fits: vec![Fit::default(); n_cells],
-            acc: vec![[0.0; LK_SUMS + 1]; ncx],
-            colsum: vec![0.0; LK_SUMS * w],
+            acc: vec![[0.0; 8]; ncx],
             row_tau: vec![0.0; n_periphery / ncx],
             warped: vec![0.0; w],
             gx: vec![0.0; w],
+            gy: vec![0.0; w],
+            err: vec![0.0; w],
             cells: vec![CellMotion::default(); n_periphery],
             scratch: Vec::with_capacity(n_cells),
             labels: vec![0; n_periphery],
@@ -799,9 +684,7 @@ impl Attention {
             return;
         }
         let shift2 = self.ego.dphi / self.dphi / self.k as f64;
-        // The per-cell pass's sums over the whole reduced band (the change terms unused).
-        let sums = &mut self.colsum[..LK_SUMS * w2];
-        sums.iter_mut().for_each(|s| *s = 0.0);
+        let mut m = [0.0f64; 5];
         for j in 1..h2 - 1 {
             let ys = self.src_row2[j];
             if !(ys >= 0.0 && ys <= (h2 - 1) as f32) {
@@ -811,29 +694,31 @@ impl Attention {
             if du.is_nan() || du <= 0.0 {
                 continue;
             }
+            let q = (1.0 / du) as f32;
             warp_range(&self.prev2, w2, h2, ys, shift2, 0, &mut self.warped[..w2]);
             let row = &self.cur2[j * w2..(j + 1) * w2];
-            gradient_x(row, &mut self.gx[..w2]);
-            lk_row(
-                &LkRow {
-                    row,
-                    up: &self.cur2[(j - 1) * w2..j * w2],
-                    down: &self.cur2[(j + 1) * w2..(j + 2) * w2],
-                    warped: &self.warped[..w2],
-                    before: row,
-                    gx: &self.gx[..w2],
-                    // The gradient per unit of u: per row, over the rows per u.
-                    gy_norm: (0.5 / du) as f32,
-                },
-                &mut self.colsum[..LK_SUMS * w2],
+            let (up, down) = (
+                &self.cur2[(j - 1) * w2..j * w2],
+                &self.cur2[(j + 1) * w2..(j + 2) * w2],
             );
-        }
-        let mut m = [0.0f64; 5];
-        for (k, s) in m.iter_mut().enumerate() {
-            *s = self.colsum[k * w2..(k + 1) * w2]
-                .iter()
-                .map(|&v| f64::from(v))
-                .sum();
+            let mut a = [0.0f32; 5];
+            for x in 0..w2 {
+                let (l, r) = (
+                    if x == 0 { w2 - 1 } else { x - 1 },
+                    if x + 1 == w2 { 0 } else { x + 1 },
+                );
+                let gx = 0.5 * (row[r] - row[l]);
+                let gq = 0.5 * (down[x] - up[x]) * q;
+                let e = row[x] - self.warped[x];
+                a[0] += gx * gx;
+                a[1] += gx * gq;
+                a[2] += gq * gq;
+                a[3] += gx * e;
+                a[4] += gq * e;
+            }
+            for (s, v) in m.iter_mut().zip(a) {
+                *s += f64::from(v);
+            }
         }
         let det = m[0] * m[2] - m[1] * m[1];
         if det.is_nan() || det <= 1e-9 * (m[0] * m[2]).max(1e-30) {
@@ -850,17 +735,14 @@ impl Attention {
     }
 
     /// One Lucas–Kanade step per band cell around the current ego-motion, on every
-    /// `step`-th row; also the raw and residual change. While the rows of a cell row go
-    /// by, the sums are kept per band column ([`lk_row`]: lane-wise, vectorised); each cell
-    /// adds its columns once per cell row.
+    /// `step`-th row; also the raw and residual change.
     fn lk_pass(&mut self, step: usize) {
         self.set_scale_rows(self.ego.scale, true);
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
         let ncx = self.cx.len() - 1;
         for r in 0..self.cy.len() - 1 {
-            self.colsum.iter_mut().for_each(|s| *s = 0.0);
-            let mut rows = 0usize;
+            self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
                 let ys = self.src_row[y];
                 if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
@@ -868,30 +750,53 @@ impl Attention {
                 }
                 warp_range(&self.prev, w, bh, ys, shift, 0, &mut self.warped);
                 let (up, down) = (y.saturating_sub(1), (y + 1).min(bh - 1));
+                let gy_norm = 1.0 / (down - up).max(1) as f32;
                 let row = &self.cur[y * w..(y + 1) * w];
-                gradient_x(row, &mut self.gx);
-                lk_row(
-                    &LkRow {
-                        row,
-                        up: &self.cur[up * w..(up + 1) * w],
-                        down: &self.cur[down * w..(down + 1) * w],
-                        warped: &self.warped,
-                        before: &self.prev[y * w..(y + 1) * w],
-                        gx: &self.gx,
-                        gy_norm: 1.0 / (down - up).max(1) as f32,
-                    },
-                    &mut self.colsum,
+                let (row_up, row_down) = (
+                    &self.cur[up * w..(up + 1) * w],
+                    &self.cur[down * w..(down + 1) * w],
                 );
-                rows += 1;
-            }
-            for c in 0..ncx {
-                let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                let mut a = [0.0f32; LK_SUMS + 1];
-                for (k, s) in a.iter_mut().take(LK_SUMS).enumerate() {
-                    *s = self.colsum[k * w + xa..k * w + xb].iter().sum();
+                // gx, gy, e in three row buffers (wrapping gx at both ends).
+                self.gx[0] = 0.5 * (row[1] - row[w - 1]);
+                self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
+                for ((g, l), rr) in self.gx[1..w - 1]
+                    .iter_mut()
+                    .zip(&row[..w - 2])
+                    .zip(&row[2..])
+                {
+                    *g = 0.5 * (rr - l);
                 }
-                a[LK_SUMS] = (rows * (xb - xa)) as f32;
-                self.acc[c] = a;
+                for ((g, d), u) in self.gy.iter_mut().zip(row_down).zip(row_up) {
+                    *g = (d - u) * gy_norm;
+                }
+                for ((e, c), j) in self.err.iter_mut().zip(row).zip(&self.warped) {
+                    *e = c - j;
+                }
+                let before = &self.prev[y * w..(y + 1) * w];
+                for c in 0..ncx {
+                    let (xa, xb) = (self.cx[c], self.cx[c + 1]);
+                    let mut a = [0.0f32; 8];
+                    for ((((gx, gy), e), now), then) in self.gx[xa..xb]
+                        .iter()
+                        .zip(&self.gy[xa..xb])
+                        .zip(&self.err[xa..xb])
+                        .zip(&row[xa..xb])
+                        .zip(&before[xa..xb])
+                    {
+                        a[0] += gx * gx;
+                        a[1] += gx * gy;
+                        a[2] += gy * gy;
+                        a[3] += gx * e;
+                        a[4] += gy * e;
+                        a[5] += e.abs();
+                        a[6] += (now - then).abs();
+                    }
+                    a[7] = (xb - xa) as f32;
+                    let acc = &mut self.acc[c];
+                    for (s, v) in acc.iter_mut().zip(a) {
+                        *s += v;
+                    }
+                }
             }
             for c in 0..ncx {
                 let [a, b, cc, bx, by, res, chg, n] = self.acc[c];
@@ -1302,51 +1207,6 @@ mod tests {
                 (got - naive).abs() <= 1e-4 * naive.max(1.0),
                 "n {n}: {got} vs {naive}"
             );
-        }
-    }
-
-    #[test]
-    fn lk_row_adds_every_columns_terms() {
-        let mut s = 11u64;
-        for w in [3usize, 8, 13, 37, 64] {
-            let mut v = |n: usize| (0..n).map(|_| rng(&mut s)).collect::<Vec<f32>>();
-            let (row, up, down, warped, before, gx) = (v(w), v(w), v(w), v(w), v(w), v(w));
-            let start: Vec<f32> = v(LK_SUMS * w);
-            let mut sums = start.clone();
-            let norm = 0.5;
-            lk_row(
-                &LkRow {
-                    row: &row,
-                    up: &up,
-                    down: &down,
-                    warped: &warped,
-                    before: &before,
-                    gx: &gx,
-                    gy_norm: norm,
-                },
-                &mut sums,
-            );
-            for x in 0..w {
-                let (g, gy) = (f64::from(gx[x]), f64::from((down[x] - up[x]) * norm));
-                let e = f64::from(row[x] - warped[x]);
-                let terms = [
-                    g * g,
-                    g * gy,
-                    gy * gy,
-                    g * e,
-                    gy * e,
-                    e.abs(),
-                    f64::from((row[x] - before[x]).abs()),
-                ];
-                for (k, t) in terms.iter().enumerate() {
-                    let want = f64::from(start[k * w + x]) + t;
-                    let got = f64::from(sums[k * w + x]);
-                    assert!(
-                        (got - want).abs() <= 1e-3 * want.abs().max(1.0),
-                        "w {w} x {x} sum {k}: {got} vs {want}"
-                    );
-                }
-            }
         }
     }
 
