@@ -83,6 +83,12 @@ pub struct Attention {
     members: Vec<usize>,
     events: Vec<MotionEvent>,
     event_members: Vec<(usize, usize)>,
+    /// An event's block matching: the previous frame's rows it reads, warped
+    /// ([`Attention::event_flow`]), the slot of every band row among them (`u32::MAX`:
+    /// none) and the band rows given a slot.
+    flow_rows: Vec<f32>,
+    flow_slot: Vec<u32>,
+    flow_touched: Vec<usize>,
     ego: EgoMotion,
     frames: u64,
     attention: Option<AttentionPoint>,
@@ -160,6 +166,28 @@ fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, o
             x += 1;
         }
     }
+}
+
+/// An event's block-matching box: its largest width (columns) and the rows it uses at
+/// most (rows are subsampled beyond): bounded work per event.
+const FLOW_MAX_W: usize = 96;
+const FLOW_MAX_ROWS: usize = 32;
+
+/// Σ |a − b| over the common length, in eight lanes added at the end (one running sum
+/// would be a serial chain of f32 additions the compiler may not reorder or vectorise).
+fn sad(a: &[f32], b: &[f32]) -> f32 {
+    const L: usize = 8;
+    let n = a.len().min(b.len());
+    let (ac, at) = a[..n].as_chunks::<L>();
+    let (bc, bt) = b[..n].as_chunks::<L>();
+    let mut lanes = [0.0f32; L];
+    for (x, y) in ac.iter().zip(bc) {
+        for ((s, p), q) in lanes.iter_mut().zip(x).zip(y) {
+            *s += (p - q).abs();
+        }
+    }
+    let tail: f32 = at.iter().zip(bt).map(|(p, q)| (p - q).abs()).sum();
+    lanes.iter().sum::<f32>() + tail
 }
 
 impl Attention {
@@ -311,6 +339,10 @@ impl Attention {
             })
             .collect();
         let dphi = grid.dphi() * k1 as f64;
+        // Block matching reads displacements up to its radius + 1, on at most
+        // FLOW_MAX_ROWS rows of the box: the rows it warps are fewer than either bound.
+        let flow_pad = (c.search_px / k1).max(1) + 1;
+        let flow_pool_rows = bh.min(FLOW_MAX_ROWS * (2 * flow_pad + 1));
         let mut stage = Attention {
             grid,
             k1,
@@ -350,6 +382,9 @@ impl Attention {
             members: vec![0; n_periphery],
             events: Vec::with_capacity(config.max_events),
             event_members: Vec::with_capacity(config.max_events),
+            flow_rows: vec![0.0; flow_pool_rows * (FLOW_MAX_W + 2 * flow_pad)],
+            flow_slot: vec![u32::MAX; bh],
+            flow_touched: Vec::with_capacity(flow_pool_rows),
             ego: EgoMotion::default(),
             frames: 0,
             attention: None,
@@ -457,7 +492,11 @@ impl Attention {
             for dy in 0..k1 {
                 let row = &data[(self.y0 + y * k1 + dy) * stride..];
                 let row = &row[..(w * k1) * ch];
-                if k1 == 2 && ch == 1 {
+                if k1 == 1 && ch == 1 {
+                    for (o, &p) in out.iter_mut().zip(row) {
+                        *o += f32::from(p);
+                    }
+                } else if k1 == 2 && ch == 1 {
                     for (o, p) in out.iter_mut().zip(row.chunks_exact(2)) {
                         *o += f32::from(p[0]) + f32::from(p[1]);
                     }
@@ -534,12 +573,7 @@ impl Attention {
             let warped = &mut self.warped[..w2];
             warp_range(&self.prev2, w2, h2, ys, shift2, 0, warped);
             let row = &self.cur2[j * w2..(j + 1) * w2];
-            let sum: f32 = row
-                .iter()
-                .zip(warped.iter())
-                .map(|(a, b)| (a - b).abs())
-                .sum();
-            acc += f64::from(sum);
+            acc += f64::from(sad(row, warped));
             n += w2;
         }
         if n == 0 {
@@ -992,11 +1026,11 @@ impl Attention {
     /// box, not cell by cell: a cell of a textured object sees a few pixels of a periodic
     /// or edge-only pattern whose best match can be off by a period or point backwards;
     /// the box holds the object in both frames, so its own displacement wins.
-    fn event_flow(&self, start: usize, end: usize) -> (f64, f64) {
-        /// The box's largest width (columns) and the rows it uses at most (rows are
-        /// subsampled beyond): bounded work per event.
-        const MAX_W: usize = 96;
-        const MAX_ROWS: usize = 32;
+    ///
+    /// Every row of the previous frame a displacement reads is warped once, `FLOW_PAD`
+    /// columns wider on each side (a whole-column displacement is then an offset into
+    /// it), so a cost is a sum of absolute differences of two buffers.
+    fn event_flow(&mut self, start: usize, end: usize) -> (f64, f64) {
         let ncx = self.cx.len() - 1;
         let (w, bh) = (self.w, self.bh);
         let Some(&first) = self.members.get(start) else {
@@ -1022,6 +1056,241 @@ impl Attention {
                 self.cx[c + 1] - self.cx[c]
             })
             .sum();
+        if bw > FLOW_MAX_W {
+            xa = (xa + (bw - FLOW_MAX_W) / 2) % w;
+            bw = FLOW_MAX_W;
+        }
+        let bw = bw.min(w);
+        if ya >= yb || bw == 0 {
+            return (0.0, 0.0);
+        }
+        let row_step = (yb - ya).div_ceil(FLOW_MAX_ROWS).max(1);
+        let rows = (yb - ya).div_ceil(row_step);
+        let shift = self.ego.dphi / self.dphi;
+        let b = self.flow_radius() as isize;
+        // Displacements up to b + 1 are read (the parabola's neighbours of the best).
+        let pad = b as usize + 1;
+        let pw = bw + 2 * pad;
+        // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
+        let mut now = [[0.0f32; FLOW_MAX_W]; FLOW_MAX_ROWS];
+        for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
+            warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+        }
+        // The previous frame's rows, warped by the ego-motion and `pad` columns wider on
+        // both sides: slot of band row yy in `flow_slot` (u32::MAX: not read, or outside
+        // the band's image), its pixels at `flow_rows[slot · pw..]`, pixel j showing
+        // prev(xa − pad + j − shift).
+        let x_left = (xa as isize - pad as isize).rem_euclid(w as isize) as usize;
+        let mut used = 0usize;
+        for y in (ya..yb).step_by(row_step) {
+            for dy in -(pad as isize)..=pad as isize {
+                let yy = y as isize - dy;
+                if yy < 0 || yy >= bh as isize {
+                    continue;
+                }
+                let yy = yy as usize;
+                if self.flow_slot[yy] != u32::MAX {
+                    continue;
+                }
+                let ys = self.src_row[yy];
+                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                    continue;
+                }
+                let Some(out) = self.flow_rows.get_mut(used * pw..(used + 1) * pw) else {
+                    continue;
+                };
+                warp_range(&self.prev, w, bh, ys, shift, x_left, out);
+                self.flow_slot[yy] = used as u32;
+                self.flow_touched.push(yy);
+                used += 1;
+            }
+        }
+        let (flow_rows, flow_slot) = (&self.flow_rows, &self.flow_slot);
+        let cost = |dx: isize, dy: isize| {
+            let (mut acc, mut n) = (0.0f32, 0usize);
+            let off = (pad as isize - dx) as usize;
+            for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
+                let yy = y as isize - dy;
+                let Some(&slot) = usize::try_from(yy).ok().and_then(|yy| flow_slot.get(yy)) else {
+                    continue;
+                };
+                if slot == u32::MAX {
+                    continue;
+                }
+                let at = slot as usize * pw + off;
+                let Some(then) = flow_rows.get(at..at + bw) else {
+                    continue;
+                };
+                acc += sad(&now[..bw], then);
+                n += bw;
+            }
+            if n * 2 < rows * bw {
+                f64::INFINITY
+            } else {
+                f64::from(acc) / n as f64
+            }
+        };
+        // Every other displacement, then the neighbours of the best.
+        let mut best = (f64::INFINITY, 0isize, 0isize);
+        for dy in (-b..=b).step_by(2) {
+            for dx in (-b..=b).step_by(2) {
+                let v = cost(dx, dy);
+                if v < best.0 {
+                    best = (v, dx, dy);
+                }
+            }
+        }
+        let (cx0, cy0) = (best.1, best.2);
+        for dy in cy0 - 1..=cy0 + 1 {
+            for dx in cx0 - 1..=cx0 + 1 {
+                if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
+                    let v = cost(dx, dy);
+                    if v < best.0 {
+                        best = (v, dx, dy);
+                    }
+                }
+            }
+        }
+        let flow = if best.0.is_finite() {
+            let (_, bx, by) = best;
+            let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
+            let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+            let mid = ((ya + yb) / 2).min(bh - 1);
+            (fy * self.dtheta[mid], fx * self.dphi)
+        } else {
+            (0.0, 0.0)
+        };
+        for yy in self.flow_touched.drain(..) {
+            if let Some(s) = self.flow_slot.get_mut(yy) {
+                *s = u32::MAX;
+            }
+        }
+        flow
+    }
+
+    /// The block-matching search radius in working pixels.
+    fn flow_radius(&self) -> usize {
+        (self.config.search_px / self.k1).max(1)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::remap::ImageRef;
+
+    /// A deterministic texture value of band pixel (x, y).
+    fn tex(x: f64, y: f64) -> f64 {
+        128.0 + 70.0 * (x * 0.37).sin() * (y * 0.23).cos() + 40.0 * (x * 0.11 + y * 0.31).sin()
+    }
+
+    fn rng(state: &mut u64) -> f32 {
+        *state ^= *state << 13;
+        *state ^= *state >> 7;
+        *state ^= *state << 17;
+        (*state >> 40) as f32 / (1u64 << 24) as f32 * 255.0
+    }
+
+    #[test]
+    fn sad_is_the_sum_of_absolute_differences_at_every_length() {
+        let mut s = 7u64;
+        for n in 0..40 {
+            let a: Vec<f32> = (0..n).map(|_| rng(&mut s)).collect();
+            let b: Vec<f32> = (0..n + 3).map(|_| rng(&mut s)).collect();
+            let naive: f64 = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| f64::from((p - q).abs()))
+                .sum();
+            let got = f64::from(sad(&a, &b));
+            assert!(
+                (got - naive).abs() <= 1e-4 * naive.max(1.0),
+                "n {n}: {got} vs {naive}"
+            );
+        }
+    }
+
+    /// A textured pinhole-grid frame; with `moved`, the box of rows 70..100 and columns
+    /// 40..80 shows the texture `moved` (columns, rows) further on.
+    fn frame(w: usize, h: usize, moved: Option<(f64, f64)>) -> Vec<u8> {
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f64, (i / w) as f64);
+                let inside = (40.0..80.0).contains(&x) && (70.0..100.0).contains(&y);
+                let (dx, dy) = moved.filter(|_| inside).unwrap_or((0.0, 0.0));
+                tex(x - dx, y - dy).round().clamp(0.0, 255.0) as u8
+            })
+            .collect()
+    }
+
+    #[test]
+    fn block_matching_on_shared_rows_gives_the_flow_of_warping_every_cost_again() {
+        let (w, h) = (256, 128);
+        for moved in [(2.0, 1.0), (-3.0, 2.0), (1.0, -2.0)] {
+            let grid = PolarGrid::pinhole(w, h, 60f64.to_radians()).unwrap();
+            let mut stage = Attention::new(grid, &AttentionConfig::default()).unwrap();
+            let a = frame(w, h, None);
+            let b = frame(w, h, Some(moved));
+            stage
+                .process(&ImageRef::packed(&a, w, h, PixelKind::Gray8).unwrap())
+                .unwrap();
+            let events = stage
+                .process(&ImageRef::packed(&b, w, h, PixelKind::Gray8).unwrap())
+                .unwrap()
+                .events
+                .len();
+            assert!(events > 0, "the moved box is an event ({moved:?})");
+            for e in 0..events {
+                let (start, end) = stage.event_members[e];
+                let (ft, fp) = event_flow_reference(&stage, start, end);
+                let ev = stage.events[e];
+                assert!(
+                    (ev.flow_theta - ft).abs() < 1e-6 && (ev.flow_phi - fp).abs() < 1e-6,
+                    "{moved:?}, event {e}: ({}, {}) against ({ft}, {fp})",
+                    ev.flow_theta,
+                    ev.flow_phi
+                );
+            }
+            // The strongest event moves the way the box did.
+            let ev = stage.events[0];
+            assert!(ev.flow_phi * moved.0 > 0.0, "{moved:?}: {ev:?}");
+            assert!(ev.flow_theta * moved.1 > 0.0, "{moved:?}: {ev:?}");
+        }
+    }
+
+    /// The block matching as it was before the warped rows were shared: every cost warps
+    /// its rows again.
+    fn event_flow_reference(st: &Attention, start: usize, end: usize) -> (f64, f64) {
+        let this = st;
+        /// The box's largest width (columns) and the rows it uses at most (rows are
+        /// subsampled beyond): bounded work per event.
+        const MAX_W: usize = 96;
+        const MAX_ROWS: usize = 32;
+        let ncx = this.cx.len() - 1;
+        let (w, bh) = (this.w, this.bh);
+        let Some(&first) = this.members.get(start) else {
+            return (0.0, 0.0);
+        };
+        let c_ref = (first % ncx) as isize;
+        let half = (ncx / 2) as isize;
+        let (mut dmin, mut dmax) = (0isize, 0isize);
+        let (mut ya, mut yb) = (usize::MAX, 0usize);
+        for &i in &this.members[start..end] {
+            let r = this.first_periphery + i / ncx;
+            ya = ya.min(this.cy[r]);
+            yb = yb.max(this.cy[r + 1]);
+            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
+        let mut xa = this.cx[c_first];
+        let mut bw: usize = (dmin..=dmax)
+            .map(|d| {
+                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
+                this.cx[c + 1] - this.cx[c]
+            })
+            .sum();
         if bw > MAX_W {
             xa = (xa + (bw - MAX_W) / 2) % w;
             bw = MAX_W;
@@ -1032,12 +1301,12 @@ impl Attention {
         }
         let row_step = (yb - ya).div_ceil(MAX_ROWS).max(1);
         let rows = (yb - ya).div_ceil(row_step);
-        let shift = self.ego.dphi / self.dphi;
-        let b = (self.config.search_px / self.k1).max(1) as isize;
+        let shift = this.ego.dphi / this.dphi;
+        let b = (this.config.search_px / this.k1).max(1) as isize;
         // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
         let mut now = [[0.0f32; MAX_W]; MAX_ROWS];
         for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
-            warp_range(&self.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+            warp_range(&this.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
         }
         let mut then = [0.0f32; MAX_W];
         let cost =
@@ -1048,12 +1317,12 @@ impl Attention {
                     if yy < 0 || yy >= bh as isize {
                         continue;
                     }
-                    let ys = self.src_row[yy as usize];
+                    let ys = this.src_row[yy as usize];
                     if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
                         continue;
                     }
                     let shifted = shift + dx as f64;
-                    warp_range(&self.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
+                    warp_range(&this.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
                     acc += now[..bw]
                         .iter()
                         .zip(&then[..bw])
@@ -1105,6 +1374,6 @@ impl Attention {
                 cost(bx, by + 1, &now, &mut then),
             );
         let mid = ((ya + yb) / 2).min(bh - 1);
-        (fy * self.dtheta[mid], fx * self.dphi)
+        (fy * this.dtheta[mid], fx * this.dphi)
     }
 }
