@@ -217,8 +217,8 @@ struct Paced {
     p50_over_cold_kernels: f64,
     /// Each view's kernel time started a frame interval apart, ms (medians).
     kernel_cold_ms: Vec<(String, f64)>,
-    /// The same after a touch pass over every plan (as the low-latency pipeline does
-    /// before a frame is due), ms (medians), their sum, and the touch pass's time.
+    /// The same after a touch pass over every plan, ms (medians), their sum, and the touch
+    /// pass's time.
     kernel_touched_ms: Vec<(String, f64)>,
     kernels_touched_sum_ms: f64,
     touch_ms: f64,
@@ -342,7 +342,7 @@ enum Warmth {
     /// caches cooled by the wait).
     Cold(Duration),
     /// As `Cold`, then every plan read once ([`fovea::remap::Remapper::touch`], the costliest
-    /// last, as the low-latency pipeline does just before a frame is due) before the round.
+    /// last) before the round: what a touch pass just before a frame would buy.
     ColdTouched(Duration),
 }
 
@@ -380,7 +380,7 @@ fn kernel_times(
         view.plan().run(&src, &mut img.as_mut())?; // warm the caches
         images.push(img);
     }
-    // The costliest plan last, as the pipeline's touch pass reads them.
+    // The costliest plan last (the one the processing thread renders itself).
     let mut by_cost: Vec<usize> = (0..set.views().len()).collect();
     by_cost.sort_by_key(|&i| set.views()[i].plan().tap_count());
     let mut times = vec![Vec::new(); images.len()];
@@ -829,7 +829,7 @@ pub fn run(args: PipelineArgs) -> Result<()> {
     };
     text.push_str(&format!(
         "the same kernels started a frame interval apart (caches cooled, as paced), ms: {} (sum {:.3}); p50 / that: {:.3}\n\
-         cooled, then every plan read once ({:.3} ms, as the low-latency pipeline does before a frame), ms: {} (sum {:.3})\n\
+         cooled, then every plan read once ({:.3} ms, a touch pass before the round), ms: {} (sum {:.3})\n\
          plan bytes read per frame, KiB: {} (sum {:.0})\n",
         per_view(&p.kernel_cold_ms),
         p.kernels_cold_sum_ms,

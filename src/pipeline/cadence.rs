@@ -9,10 +9,8 @@
 //! capture thread gets a core the moment it is woken), and block again when the frame has
 //! been rendered or the window has passed. The cost is the window, a fraction of a
 //! millisecond per frame and thread (measured by `fovea bench pipeline`: CPU with and
-//! without). Just before the window the processing thread reads the views' plans once
-//! ([`Cadence::touch_at`]), so that the frame's kernels find them in the caches.
-//! Irregular sources (jitter above a quarter of the period, periods outside 2–250 ms) get
-//! no window: they block as before.
+//! without). Irregular sources (jitter above a quarter of the period, periods outside
+//! 2–250 ms) get no window: they block as before.
 
 use std::time::{Duration, Instant};
 
@@ -24,11 +22,6 @@ const MAX_PERIOD: Duration = Duration::from_millis(250);
 const LEAD_BASE: Duration = Duration::from_micros(250);
 const MIN_LEAD: Duration = Duration::from_micros(250);
 const MAX_LEAD: Duration = Duration::from_millis(2);
-/// How long before the window the kernels' plans are read into the caches (see
-/// [`Cadence::touch_at`]): more than a touch pass takes (the default views' plans, about
-/// 2 MB, stream in well under a millisecond), little enough that nothing evicts them
-/// before the frame.
-const TOUCH_LEAD: Duration = Duration::from_micros(750);
 /// Weight of a new observation in the running period and jitter.
 const ALPHA: f64 = 1.0 / 16.0;
 
@@ -87,15 +80,6 @@ impl Cadence {
             .clamp(MIN_LEAD, MAX_LEAD);
         let due = last.checked_add(period)?;
         Some((due.checked_sub(lead).unwrap_or(due), due.checked_add(lead)?))
-    }
-
-    /// When to bring the plans into the caches for the next frame: [`TOUCH_LEAD`] before
-    /// its window. Between two frames at 30 fps the plans (several MB for the default
-    /// views) fall out of the caches, and a kernel that misses on its plan, scattered,
-    /// costs several times one sequential read of it.
-    pub(crate) fn touch_at(&self) -> Option<Instant> {
-        let (start, _) = self.window()?;
-        Some(start.checked_sub(TOUCH_LEAD).unwrap_or(start))
     }
 }
 
@@ -171,20 +155,6 @@ mod tests {
         let mut slow = Cadence::default();
         feed(&mut slow, start, 500_000, &[0; 10]);
         assert!(slow.window().is_none());
-    }
-
-    #[test]
-    fn the_plans_are_touched_just_before_the_window_and_only_with_one() {
-        let mut c = Cadence::default();
-        let start = Instant::now() + Duration::from_secs(1);
-        let last = feed(&mut c, start, 33_333, &[0; 20]);
-        let (a, _) = c.window().expect("window");
-        let t = c.touch_at().expect("a steady source gets a touch pass");
-        assert_eq!(a - t, TOUCH_LEAD);
-        assert!(t > last + Duration::from_millis(30), "{t:?} {last:?}");
-        let mut young = Cadence::default();
-        feed(&mut young, start, 33_333, &[0; 3]);
-        assert!(young.touch_at().is_none());
     }
 
     #[test]

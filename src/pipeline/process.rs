@@ -160,17 +160,6 @@ fn run_job(job: Job) -> Done {
     }
 }
 
-/// Read every view's plan once (see [`crate::remap::Remapper::touch`]), the costliest
-/// last: in low-latency mode this thread renders that one itself, so its plan is the
-/// most recently read, in this core's cache.
-fn touch_plans(set: &ViewSet) {
-    for &i in set.order().iter().rev() {
-        if let Some(view) = set.views().get(i) {
-            view.plan().touch();
-        }
-    }
-}
-
 pub(crate) struct ProcessCtx {
     pub(crate) set: Arc<ViewSet>,
     pub(crate) workers: usize,
@@ -261,16 +250,15 @@ impl ProcessCtx {
             }
             drop(done_tx);
             let mut cadence = Cadence::default();
-            let (mut awake, mut touched) = (false, false);
+            let mut awake = false;
             loop {
                 if let Ok(reload) = self.control.try_recv() {
                     self.install(&mut state, reload);
                 }
-                let wait = (&mut awake, &mut touched);
-                match self.next_frame(&rx, &cadence, wait, &state.set, &jobs_tx) {
+                match self.next_frame(&rx, &cadence, &mut awake, &jobs_tx) {
                     Ok(captured) => {
                         cadence.observe(captured.at);
-                        (awake, touched) = (false, false);
+                        awake = false;
                         self.frame(&mut state, captured, &jobs_tx, &jobs_rx, &done_rx);
                     }
                     Err(RecvTimeoutError::Timeout) => {}
@@ -287,18 +275,15 @@ impl ProcessCtx {
         self.publisher.status(&Status::Stopped);
     }
 
+    /// Swap in a new view set between two frames.
     /// The next captured frame: blocking (at most 10 ms, so reloads are taken), or — in
     /// low-latency mode, inside the window where the next frame is due — polling, with the
-    /// view workers woken to poll too; shortly before the window (at
-    /// [`Cadence::touch_at`]) every view's plan of `set` is read once into the caches.
-    /// `awake, touched`: whether the workers were woken and the plans read for the frame
-    /// due.
+    /// view workers woken to poll too.
     fn next_frame(
         &self,
         rx: &Receiver<Captured>,
         cadence: &Cadence,
-        (awake, touched): (&mut bool, &mut bool),
-        set: &ViewSet,
+        awake: &mut bool,
         jobs_tx: &Sender<Work>,
     ) -> Result<Captured, RecvTimeoutError> {
         let tick = Duration::from_millis(10);
@@ -307,14 +292,7 @@ impl ProcessCtx {
         };
         let now = Instant::now();
         if now < start {
-            let touch_at = cadence.touch_at().unwrap_or(start);
-            if !*touched && now >= touch_at {
-                *touched = true;
-                touch_plans(set);
-                return Err(RecvTimeoutError::Timeout);
-            }
-            let until = if *touched { start } else { touch_at.min(start) };
-            return rx.recv_timeout(until.saturating_duration_since(now).min(tick));
+            return rx.recv_timeout((start - now).min(tick));
         }
         if now >= end {
             return rx.recv_timeout(tick);
@@ -336,7 +314,6 @@ impl ProcessCtx {
         }
     }
 
-    /// Swap in a new view set between two frames.
     fn install(&self, state: &mut State, reload: Reload) {
         let Reload { set, done } = reload;
         let change = ViewsChange::between(&state.set, &set);

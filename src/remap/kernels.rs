@@ -132,9 +132,9 @@ impl Remapper {
     }
 
     /// Read one word of every cache line of the plan's per-frame data, to bring it into
-    /// the caches just before a frame: a pipeline paced at 30 fps leaves 33 ms between
-    /// two frames, enough for the plans to be evicted, and a sequential pass (which the
-    /// hardware prefetchers stream) costs far less than the kernels' scattered misses.
+    /// the caches before a frame (a pipeline paced at 30 fps leaves 33 ms between two
+    /// frames, enough for the plans to be evicted; `fovea bench pipeline` measures what a
+    /// touch pass buys).
     /// Returns a value that depends on every read (so that they are not optimised away;
     /// its value means nothing).
     pub fn touch(&self) -> u32 {

@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | `Nearest` | source byte offset | 1 load |
 //! | `BilinearF32` | `f32` coordinates (like `cv::remap` with float maps) | floor, weights, 4 loads |
-//! | `Fixed { frac_bits }` | fixed-point fractions (like `cv::convertMaps`, but exact to the `f64` map) and the step from the previous pixel's source, in one 32-bit word | a running sum of the steps, 4 loads, 3 integer lerps |
+//! | `Fixed { frac_bits }` | source offset and fixed-point fractions (like `cv::convertMaps`, but exact to the `f64` map) | 4 loads, 3 integer lerps |
 //! | `Area` | a sparse list of source offsets and 15-bit weights: the output pixel's footprint, supersampled | one multiply-add per tap |
 //!
 //! and [`reference`](mod@reference) renders the slow `f64` supersampled image that only the benchmark
@@ -25,10 +25,9 @@
 //!   outside the input counts as the fill value, as `cv::BORDER_CONSTANT` does, so our
 //!   kernels and OpenCV's agree on the same maps.
 //! - Per frame nothing allocates: the caller owns the output buffer ([`ImageMut`]).
-//! - Plans are small because, paced, they are cold: between two frames at 30 fps the
-//!   caches forget them, and a kernel's cost is then mostly its plan's bytes
-//!   ([`Remapper::frame_bytes`]). [`Remapper::touch`] reads a plan once, sequentially,
-//!   to bring it back just before a frame.
+//! - [`Remapper::frame_bytes`] says how many bytes of plan a frame reads, and
+//!   [`Remapper::touch`] reads a plan once, sequentially, to bring it into the caches
+//!   (`fovea bench pipeline` measures cooled kernels with and without it).
 //!
 //! This module does no I/O and spawns no threads.
 //!

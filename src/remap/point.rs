@@ -10,8 +10,7 @@
 //! fixed-point gather (and the area taps, in [`area`](super::area)), which reads unchecked
 //! after one bounds proof per frame: the largest precomputed offset plus the widest read
 //! must lie inside the frame (checked against the frame actually given, not assumed from
-//! the plan; the fixed-point gather clamps every offset it decodes to that largest one);
-//! when it does not, the checked path runs. Nothing panics on any input. The
+//! the plan); when it does not, the checked path runs. Nothing panics on any input. The
 //! fixed-point kernel is compiled twice, portable and with AVX2 enabled, and picks one at
 //! run time (no `target-cpu` flag needed). Everything runs on the caller's thread.
 //!
@@ -222,35 +221,32 @@ struct EdgeTap {
     fy: u16,
 }
 
-/// Bilinear plan on fixed-point coordinates: per output pixel the top-left source pixel
+/// Bilinear plan on fixed-point coordinates: per output pixel the top-left source offset
 /// and `frac_bits`-bit fractions, precomputed from the `f64` LUT (one rounding, no `f32`
-/// step), stored as one word per pixel (the fractions and the step from the previous
-/// pixel's source, see [`code`]) and an absolute offset per run of at most [`BLOCK`]
-/// pixels. Per frame: a running sum of the steps, four loads, two horizontal lerps and a
-/// vertical one in `i32`, one rounding shift.
+/// step). Per frame: four loads, two horizontal lerps and a vertical one in `i32`, one
+/// rounding shift.
 #[derive(Debug, Clone)]
 pub struct FixedPlan {
     input: InputLayout,
     out_width: usize,
     out_height: usize,
     frac_bits: u32,
-    /// One word per output pixel, in walk order: its fractions and the step from the
-    /// previous pixel's source to its own (see [`code`]): 4 bytes per pixel, where an
-    /// absolute offset and separate fractions took 8. At 30 fps the plans fall out of the
-    /// caches between two frames, so what a frame costs is mostly these bytes.
-    codes: Vec<u32>,
-    /// Runs of `codes`, each of at most [`BLOCK`] output pixels consecutive in the output:
-    /// the first output pixel, the length and the absolute source offset the steps start
-    /// from. A run ends where a walk segment or a block ends, or where a step does not fit
-    /// the code (a jump of more than 31 input pixels).
-    heads: Vec<Head>,
+    /// Byte offset of each output pixel's top-left source pixel (`NONE`: fill or edge).
+    offs: Vec<u32>,
+    /// Its fractions, `fx | fy << 16` (separate from the offsets so that the arithmetic
+    /// pass reads them contiguously and vectorises).
+    fxy: Vec<u32>,
     /// Runs `(start, len)` of output pixels without a fast-path source: written with the
-    /// fill value after the main pass (their codes repeat a neighbour's source so that
-    /// the main pass has no branch), then edge pixels are patched.
+    /// fill value after the main pass (their offsets point at pixel 0 so that the main
+    /// pass has no branch), then edge pixels are patched.
     fill_runs: Vec<(u32, u32)>,
-    /// Largest source offset the codes decode to; every decoded offset is clamped to it,
-    /// so the per-frame bounds proof rests on this one number.
+    /// Largest offset in `offs`.
     max_off: usize,
+    /// The order the gather walks the output in: empty for row-major (`offs`, `fxy` in
+    /// output order); else runs `(first output pixel, length ≤ BLOCK)` of one output row,
+    /// in the order they are gathered, with `offs` and `fxy` stored in that order (see
+    /// [`Walk`]).
+    segments: Vec<(u32, u32)>,
     walk: Walk,
     edges: Vec<EdgeTap>,
     fill: [u8; 3],
@@ -328,7 +324,7 @@ impl FixedPlan {
             if x0 >= 0 && y0 >= 0 && x0 + 1 < w && y0 + 1 < h {
                 if let Some(o) = input.offset(x0, y0) {
                     *off = o as u32;
-                    *f = u32::from(fx) | u32::from(fy) << FRAC_FIELD;
+                    *f = u32::from(fx) | u32::from(fy) << 16;
                 }
             } else if x0 >= -1 && y0 >= -1 && x0 < w && y0 < h {
                 edges.push(EdgeTap {
@@ -341,30 +337,33 @@ impl FixedPlan {
             }
         }
         let mut fill_runs: Vec<(u32, u32)> = Vec::new();
-        for (i, _) in offs.iter().enumerate().filter(|(_, &o)| o == NONE) {
-            match fill_runs.last_mut() {
-                Some((start, len)) if (*start + *len) as usize == i => *len += 1,
-                _ => fill_runs.push((i as u32, 1)),
+        for (i, o) in offs.iter_mut().enumerate() {
+            if *o == NONE {
+                *o = 0;
+                match fill_runs.last_mut() {
+                    Some((start, len)) if (*start + *len) as usize == i => *len += 1,
+                    _ => fill_runs.push((i as u32, 1)),
+                }
             }
         }
-        let max_off = offs
-            .iter()
-            .copied()
-            .filter(|&o| o != NONE)
-            .max()
-            .unwrap_or(0) as usize;
+        let max_off = offs.iter().copied().max().unwrap_or(0) as usize;
         let (out_width, out_height) = (lut.out_width(), lut.out_height());
         let walk = walk.unwrap_or_else(|| Walk::choose(&offs, input, out_width, out_height));
-        let (codes, heads) = encode(&offs, &fxy, input, walk, out_width, out_height)?;
+        let segments = walk.segments(out_width, out_height);
+        if !segments.is_empty() {
+            offs = permuted(&offs, &segments)?;
+            fxy = permuted(&fxy, &segments)?;
+        }
         Ok(FixedPlan {
             input,
             out_width,
             out_height,
             frac_bits,
-            codes,
-            heads,
+            offs,
+            fxy,
             fill_runs,
             max_off,
+            segments,
             walk,
             edges,
             fill,
@@ -383,22 +382,12 @@ impl FixedPlan {
 
     /// Remap one frame into `dst`.
     pub fn run(&self, src: &ImageRef<'_>, dst: &mut ImageMut<'_>) -> Result<(), RemapError> {
-        self.run_with(src, dst, Gather::Best)
-    }
-
-    /// [`run`](Self::run) with the gather chosen (the tests run each one).
-    fn run_with(
-        &self,
-        src: &ImageRef<'_>,
-        dst: &mut ImageMut<'_>,
-        gather: Gather,
-    ) -> Result<(), RemapError> {
         self.input.matches("input frame", src)?;
         check_output(dst, self.out_width, self.out_height, self.input.kind)?;
         let d = dst.data();
         match self.input.kind {
-            PixelKind::Gray8 => self.run_gray(src.data(), d, gather),
-            PixelKind::Rgb8 => self.run_rgb(src.data(), d, gather),
+            PixelKind::Gray8 => self.run_gray(src.data(), d),
+            PixelKind::Rgb8 => self.run_rgb(src.data(), d),
         }
         let ch = self.input.kind.channels();
         for &(start, len) in &self.fill_runs {
@@ -428,18 +417,17 @@ impl FixedPlan {
         self.max_off + self.input.stride + 8 <= s.len()
     }
 
-    fn run_gray(&self, s: &[u8], d: &mut [u8], gather: Gather) {
+    fn run_gray(&self, s: &[u8], d: &mut [u8]) {
         let (stride, bits) = (self.input.stride, self.frac_bits);
-        if gather != Gather::Checked && self.fast_ok(s) {
+        if self.fast_ok(s) {
             #[cfg(target_arch = "x86_64")]
-            if gather == Gather::Best && std::arch::is_x86_feature_detected!("avx2") {
+            if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2 (checked just above), and every read of
-                // the fast gather is in bounds: fast_ok checked max_off + stride + 8 <=
-                // s.len(), and the blocks yield no offset above max_off.
+                // the fast gather is in bounds (fast_ok).
                 unsafe { gray_fast_avx2(s, stride, self.blocks(), d, bits) };
                 return;
             }
-            // SAFETY: every read of the fast gather is in bounds (fast_ok, as above).
+            // SAFETY: every read of the fast gather is in bounds (fast_ok).
             unsafe { gray_fast(s, stride, self.blocks(), d, bits) };
             return;
         }
@@ -455,11 +443,11 @@ impl FixedPlan {
         );
     }
 
-    fn run_rgb(&self, s: &[u8], d: &mut [u8], gather: Gather) {
+    fn run_rgb(&self, s: &[u8], d: &mut [u8]) {
         let (stride, bits) = (self.input.stride, self.frac_bits);
-        if gather != Gather::Checked && self.fast_ok(s) {
+        if self.fast_ok(s) {
             #[cfg(target_arch = "x86_64")]
-            if gather == Gather::Best && std::arch::is_x86_feature_detected!("avx2") {
+            if std::arch::is_x86_feature_detected!("avx2") {
                 // SAFETY: as in run_gray.
                 unsafe { rgb_shuffle_avx2(s, stride, self.blocks(), d, bits) };
                 return;
@@ -482,22 +470,12 @@ impl FixedPlan {
         );
     }
 
-    /// The gather's blocks, in walk order.
-    fn blocks(&self) -> Blocks<'_> {
-        Blocks {
-            codes: &self.codes,
-            heads: &self.heads,
-            stride: self.input.stride as isize,
-            ch: self.input.kind.channels() as isize,
-            max_off: self.max_off,
-        }
-    }
-
-    /// Bytes of the plan every frame reads (codes and run heads; the fill runs and edge
-    /// taps are a few bytes per border pixel).
+    /// Bytes of the plan every frame reads (offsets, fractions, walk segments; the fill
+    /// runs and edge taps).
     pub fn frame_bytes(&self) -> usize {
-        std::mem::size_of_val(self.codes.as_slice())
-            + std::mem::size_of_val(self.heads.as_slice())
+        std::mem::size_of_val(self.offs.as_slice())
+            + std::mem::size_of_val(self.fxy.as_slice())
+            + std::mem::size_of_val(self.segments.as_slice())
             + std::mem::size_of_val(self.fill_runs.as_slice())
             + std::mem::size_of_val(self.edges.as_slice())
     }
@@ -506,17 +484,23 @@ impl FixedPlan {
     /// (see [`Remapper::touch`](super::Remapper::touch)); returns a value that depends on
     /// every read, so that the reads are not optimised away.
     pub fn touch(&self) -> u32 {
-        let mut acc = touch_words(&self.codes);
-        for h in self.heads.iter().step_by(64 / std::mem::size_of::<Head>()) {
-            acc = acc.wrapping_add(h.off);
-        }
-        for r in self.fill_runs.iter().step_by(8) {
+        let mut acc = touch_words(&self.offs).wrapping_add(touch_words(&self.fxy));
+        for r in self.segments.iter().chain(&self.fill_runs).step_by(8) {
             acc = acc.wrapping_add(r.0);
         }
         for e in self.edges.iter().step_by(4) {
             acc = acc.wrapping_add(e.dst);
         }
         acc
+    }
+
+    /// The gather's blocks, in walk order.
+    fn blocks(&self) -> Blocks<'_> {
+        Blocks {
+            offs: &self.offs,
+            fxy: &self.fxy,
+            segments: &self.segments,
+        }
     }
 
     fn run_edges(&self, s: &[u8], d: &mut [u8]) {
@@ -546,17 +530,6 @@ impl FixedPlan {
             }
         }
     }
-}
-
-/// Which gather a [`FixedPlan`] runs: the fastest the CPU has (AVX2, else portable) when
-/// the bounds proof holds, the portable unchecked one, or the checked one.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Gather {
-    Best,
-    #[cfg_attr(not(test), allow(dead_code))]
-    Portable,
-    #[cfg_attr(not(test), allow(dead_code))]
-    Checked,
 }
 
 /// Output pixels per block of the two-pass fixed-point kernels: small enough that the
@@ -641,8 +614,8 @@ impl Walk {
     ];
 
     /// The walk with the fewest modelled L1 misses for a plan's gather (`offs` in output
-    /// order, [`NONE`] where a pixel has no source: two input lines per pixel, its row and
-    /// the next); row by row unless a tiling saves at least a quarter of the misses.
+    /// order: two input lines per pixel, its row and the next); row by row unless a tiling
+    /// saves at least a quarter of the misses.
     fn choose(offs: &[u32], input: InputLayout, width: usize, height: usize) -> Walk {
         if offs.len() < TILE_MIN_PIXELS || offs.len() != width * height {
             return Walk::Rows;
@@ -652,9 +625,6 @@ impl Walk {
             let mut cache = CacheModel::new();
             walk.for_each(width, height, |start, len| {
                 for &o in offs.get(start..start + len).unwrap_or(&[]) {
-                    // No source: the gather reads pixel 0's neighbourhood or a
-                    // neighbour's, both cached.
-                    let o = if o == NONE { 0 } else { o };
                     cache.touch(o as usize);
                     cache.touch(o as usize + stride);
                 }
@@ -690,99 +660,27 @@ impl Walk {
             }
         }
     }
-}
 
-/// Bits of each fraction in a code: enough for the largest `frac_bits` (10).
-const FRAC_FIELD: u32 = 10;
-const FRAC_MASK: u32 = (1 << FRAC_FIELD) - 1;
-/// Where a code's step lives: `dx` in bits 20..26, `dy` in bits 26..32, each a signed
-/// 6-bit count of input pixels.
-const STEP_X: u32 = 2 * FRAC_FIELD;
-const STEP_Y: u32 = STEP_X + 6;
-/// The steps a code can hold, input pixels per axis.
-const STEP_RANGE: std::ops::RangeInclusive<i64> = -32..=31;
-
-/// The code of a pixel with packed fractions `fxy` (`fx | fy << FRAC_FIELD`) whose source
-/// lies `(dx, dy)` input pixels from the previous pixel's (both in [`STEP_RANGE`]).
-///
-/// A view's neighbouring output pixels read neighbouring input pixels: in every default
-/// view at 1280×960 the step between two consecutive pixels of a walk is a few input
-/// pixels (the polar view's outer rings, about 6, are the widest), so it fits six bits per
-/// axis, and with the fractions (10 bits each) a pixel takes one word instead of an
-/// absolute offset and a word of fractions. Steps are in pixels, not bytes, so that Rgb8
-/// and strided layouts fit as well as Gray8.
-fn code(fxy: u32, dx: i64, dy: i64) -> u32 {
-    fxy | ((dx as u32) & 63) << STEP_X | ((dy as u32) & 63) << STEP_Y
-}
-
-/// The byte step a code holds, for rows of `stride` bytes and `ch` bytes per pixel.
-#[inline(always)]
-fn step(code: u32, stride: isize, ch: isize) -> isize {
-    let dy = (code as i32) >> STEP_Y;
-    let dx = ((code as i32) << (32 - STEP_Y)) >> (32 - 6);
-    dy as isize * stride + dx as isize * ch
-}
-
-/// A run of codes: its first output pixel, its length (≤ [`BLOCK`]) and the source offset
-/// its steps start from (the first code's step is zero).
-#[derive(Debug, Clone, Copy)]
-struct Head {
-    dst: u32,
-    len: u32,
-    off: u32,
-}
-
-/// The codes and runs of a plan whose pixels have the sources `offs` ([`NONE`]: none; such
-/// a pixel repeats the previous pixel's source, or the plan's first one) and the packed
-/// fractions `fxy`, both in output order, walked along `walk`.
-fn encode(
-    offs: &[u32],
-    fxy: &[u32],
-    input: InputLayout,
-    walk: Walk,
-    width: usize,
-    height: usize,
-) -> Result<(Vec<u32>, Vec<Head>), RemapError> {
-    let mut codes = try_with_capacity("fixed-point plan", offs.len())?;
-    let mut heads: Vec<Head> = try_with_capacity("fixed-point plan", offs.len().div_ceil(BLOCK))?;
-    let (stride, ch) = (input.stride.max(1), input.kind.channels());
-    // Every source offset is y · stride + x · ch with x · ch < stride.
-    let xy = |o: u32| {
-        let o = o as usize;
-        ((o % stride / ch) as i64, (o / stride) as i64)
-    };
-    let mut cur = offs.iter().copied().find(|&o| o != NONE).unwrap_or(0);
-    walk.for_each(width, height, |start, len| {
-        // Each segment of the walk starts a run (consecutive in the output).
-        let mut open = false;
-        for i in start..start + len {
-            let o = match offs.get(i) {
-                Some(&o) if o != NONE => o,
-                _ => cur,
-            };
-            let f = fxy.get(i).copied().unwrap_or(0) & (FRAC_MASK | FRAC_MASK << FRAC_FIELD);
-            let ((x, y), (px, py)) = (xy(o), xy(cur));
-            let (dx, dy) = (x - px, y - py);
-            let fits = STEP_RANGE.contains(&dx) && STEP_RANGE.contains(&dy);
-            match heads.last_mut() {
-                Some(h) if open && fits && (h.len as usize) < BLOCK => {
-                    h.len += 1;
-                    codes.push(code(f, dx, dy));
-                }
-                _ => {
-                    heads.push(Head {
-                        dst: i as u32,
-                        len: 1,
-                        off: o,
-                    });
-                    codes.push(f);
-                    open = true;
-                }
-            }
-            cur = o;
+    /// The segments of this walk (empty for [`Walk::Rows`]).
+    fn segments(self, width: usize, height: usize) -> Vec<(u32, u32)> {
+        let mut out = Vec::new();
+        if self != Walk::Rows {
+            self.for_each(width, height, |start, len| {
+                out.push((start as u32, len as u32))
+            });
         }
-    });
-    Ok((codes, heads))
+        out
+    }
+}
+
+/// `v` reordered along `segments` (which cover every index once).
+fn permuted(v: &[u32], segments: &[(u32, u32)]) -> Result<Vec<u32>, RemapError> {
+    let mut out = try_with_capacity("fixed-point plan", v.len())?;
+    for &(start, len) in segments {
+        let (a, b) = (start as usize, (start + len) as usize);
+        out.extend_from_slice(v.get(a..b).unwrap_or(&[]));
+    }
+    Ok(out)
 }
 
 /// One word of every cache line of `v`, summed.
@@ -793,37 +691,37 @@ pub(crate) fn touch_words<T: Copy + Into<u32>>(v: &[T]) -> u32 {
         .fold(0u32, |acc, &x| acc.wrapping_add(x.into()))
 }
 
-/// A plan's codes and runs, and what decoding them needs.
+/// A plan's gather arrays and its walk.
 #[derive(Clone, Copy)]
 struct Blocks<'a> {
-    codes: &'a [u32],
-    heads: &'a [Head],
-    stride: isize,
-    ch: isize,
-    max_off: usize,
+    offs: &'a [u32],
+    fxy: &'a [u32],
+    segments: &'a [(u32, u32)],
 }
 
 impl Blocks<'_> {
-    /// Call `f(output pixel, offsets, codes)` for every run of at most [`BLOCK`] output
-    /// pixels that are consecutive in the output, in walk order, with the run's source
-    /// offsets decoded (each at most `max_off`, whatever the codes say).
+    /// Call `f(output pixel, offsets, fractions)` for every block of at most [`BLOCK`]
+    /// output pixels that are consecutive in the output, in walk order.
     #[inline(always)]
     fn for_each(self, mut f: impl FnMut(usize, &[u32], &[u32])) {
-        let mut offs = [0u32; BLOCK];
-        let mut at = 0usize;
-        for h in self.heads {
-            let len = (h.len as usize).min(BLOCK);
-            let Some(codes) = self.codes.get(at..at + len) else {
-                return;
-            };
-            at += len;
-            let mut o = h.off as usize;
-            for (slot, &c) in offs.iter_mut().zip(codes) {
-                o = o.wrapping_add_signed(step(c, self.stride, self.ch));
-                // The clamp is the bounds proof's: no decoded offset exceeds max_off.
-                *slot = o.min(self.max_off) as u32;
+        if self.segments.is_empty() {
+            for (k, (o, x)) in self
+                .offs
+                .chunks(BLOCK)
+                .zip(self.fxy.chunks(BLOCK))
+                .enumerate()
+            {
+                f(k * BLOCK, o, x);
             }
-            f(h.dst as usize, offs.get(..len).unwrap_or(&[]), codes);
+            return;
+        }
+        let mut at = 0usize;
+        for &(start, len) in self.segments {
+            let len = len as usize;
+            if let (Some(o), Some(x)) = (self.offs.get(at..at + len), self.fxy.get(at..at + len)) {
+                f(start as usize, o, x);
+            }
+            at += len;
         }
     }
 }
@@ -853,10 +751,7 @@ fn gray_blocks(gather: impl Fn(usize) -> u32, blocks: Blocks<'_>, d: &mut [u8], 
 fn lerp_packed(p: u32, f: u32, bits: u32, round: i32) -> u8 {
     let (p00, p01) = ((p & 255) as i32, ((p >> 8) & 255) as i32);
     let (p10, p11) = (((p >> 16) & 255) as i32, (p >> 24) as i32);
-    let (fx, fy) = (
-        (f & FRAC_MASK) as i32,
-        ((f >> FRAC_FIELD) & FRAC_MASK) as i32,
-    );
+    let (fx, fy) = ((f & 0xffff) as i32, (f >> 16) as i32);
     let top = (p00 << bits) + (p01 - p00) * fx;
     let bot = (p10 << bits) + (p11 - p10) * fx;
     (((top << bits) + (bot - top) * fy + round) >> (2 * bits)) as u8
@@ -892,8 +787,7 @@ fn rgb_blocks(gather: impl Fn(usize) -> [u32; 3], blocks: Blocks<'_>, d: &mut [u
 /// Gray8 with unchecked gathers.
 ///
 /// # Safety
-/// `blocks.max_off + stride + 8 <= s.len()`: every offset `blocks` yields is at most
-/// `max_off` ([`Blocks::for_each`] clamps it).
+/// `o + stride + 8 <= s.len()` for every offset `o` of `blocks`.
 #[inline(always)]
 unsafe fn gray_fast(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], bits: u32) {
     let base = s.as_ptr();
@@ -915,8 +809,7 @@ unsafe fn gray_fast(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], b
 /// byte shuffle per pixel).
 ///
 /// # Safety
-/// `blocks.max_off + stride + 8 <= s.len()`: every offset `blocks` yields is at most
-/// `max_off` ([`Blocks::for_each`] clamps it).
+/// `o + stride + 8 <= s.len()` for every offset `o` of `blocks`.
 #[inline(always)]
 unsafe fn rgb_fast(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut [u8], bits: u32) {
     let base = s.as_ptr();
@@ -992,136 +885,4 @@ unsafe fn rgb_shuffle_avx2(s: &[u8], stride: usize, blocks: Blocks<'_>, d: &mut 
             *o = lerp_packed(p, f, bits, round);
         }
     });
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::remap::image::Image;
-
-    fn noise(w: usize, h: usize, kind: PixelKind, seed: u64) -> Image {
-        let mut img = Image::new(w, h, kind).unwrap();
-        for (k, p) in img.data.iter_mut().enumerate() {
-            *p = ((k as u64 * 2654435761 + seed * 97) >> 7) as u8;
-        }
-        img
-    }
-
-    /// Maps that exercise the codes: smooth (every step fits), scrambled (most steps
-    /// jump beyond 31 pixels and start a run), holes (pixels without a source among
-    /// those with one), and one that leaves the input (edges and fill).
-    type Map = Box<dyn Fn(f64, f64) -> Option<[f64; 2]>>;
-
-    fn maps() -> Vec<(&'static str, Map)> {
-        vec![
-            (
-                "smooth",
-                Box::new(|x: f64, y: f64| Some([3.1 + x * 1.7 + 0.2 * y, 2.3 + y * 1.4 + 0.1 * x])),
-            ),
-            (
-                "scrambled",
-                Box::new(|x: f64, y: f64| {
-                    let (i, j) = (x as u64, y as u64);
-                    Some([
-                        ((i * 37 + j * 11) % 140) as f64 + 0.3,
-                        ((j * 53 + i * 7) % 100) as f64 + 0.6,
-                    ])
-                }),
-            ),
-            (
-                "holes",
-                Box::new(|x: f64, y: f64| {
-                    (!(x as u64 * 3 + y as u64).is_multiple_of(5))
-                        .then_some([x * 2.3, y * 2.1 + 0.4])
-                }),
-            ),
-            (
-                "leaving",
-                Box::new(|x: f64, y: f64| Some([x * 3.0 - 20.0, y * 3.0 - 15.0])),
-            ),
-        ]
-    }
-
-    /// The AVX2 (where the CPU has it), portable and checked gathers write the same
-    /// output bit for bit, for every walk, both pixel kinds and two precisions.
-    #[test]
-    fn every_gather_gives_the_same_output() {
-        for (name, map) in maps() {
-            let lut = Lut::build(70, 50, 150, 110, &*map).unwrap();
-            for kind in [PixelKind::Gray8, PixelKind::Rgb8] {
-                let img = noise(150, 110, kind, 5);
-                let src = img.as_ref();
-                for bits in [5, 10] {
-                    for walk in Walk::CANDIDATES {
-                        let plan = FixedPlan::with_walk(
-                            &lut,
-                            InputLayout::of(&src),
-                            bits,
-                            [7, 70, 170],
-                            walk,
-                        )
-                        .unwrap();
-                        assert!(plan.fast_ok(src.data()), "{name}");
-                        let mut outs = Vec::new();
-                        for g in [Gather::Best, Gather::Portable, Gather::Checked] {
-                            let mut out = Image::new(70, 50, kind).unwrap();
-                            plan.run_with(&src, &mut out.as_mut(), g).unwrap();
-                            outs.push(out.data);
-                        }
-                        assert_eq!(outs[0], outs[1], "{name} {kind} fixed{bits} {walk:?}");
-                        assert_eq!(outs[0], outs[2], "{name} {kind} fixed{bits} {walk:?}");
-                    }
-                }
-            }
-        }
-    }
-
-    /// A smooth map takes one word per pixel and a run per block (and output row); a
-    /// scrambled one falls back to a run per jump, and still decodes to every pixel's own
-    /// source.
-    #[test]
-    fn codes_take_four_bytes_a_pixel_and_runs_break_at_jumps() {
-        let all = maps();
-        let layout = InputLayout::packed(150, 110, PixelKind::Gray8);
-        let smooth = Lut::build(70, 50, 150, 110, &*all[0].1).unwrap();
-        let plan = FixedPlan::with_walk(&smooth, layout, 10, [0; 3], Walk::Rows).unwrap();
-        assert_eq!(plan.codes.len(), 70 * 50);
-        // A run per block, and one more per output row (where the source jumps back).
-        assert!(
-            plan.heads.len() <= (70 * 50usize).div_ceil(BLOCK) + 50,
-            "{}",
-            plan.heads.len()
-        );
-        assert!(
-            plan.frame_bytes() <= 70 * 50 * 9 / 2,
-            "{}",
-            plan.frame_bytes()
-        );
-        let scrambled = Lut::build(70, 50, 150, 110, &*all[1].1).unwrap();
-        let plan = FixedPlan::with_walk(&scrambled, layout, 10, [0; 3], Walk::Rows).unwrap();
-        assert!(plan.heads.len() > 70 * 50 / 2, "{}", plan.heads.len());
-        // Decoded, every offset is the pixel's own top-left source.
-        let mut decoded = vec![u32::MAX; 70 * 50];
-        plan.blocks().for_each(|start, offs, _| {
-            decoded[start..start + offs.len()].copy_from_slice(offs);
-        });
-        for (k, (&got, p)) in decoded.iter().zip(scrambled.positions()).enumerate() {
-            let (x, y) = ((p[0] - 0.5).floor() as i64, (p[1] - 0.5).floor() as i64);
-            if (0..149).contains(&x) && (0..109).contains(&y) {
-                assert_eq!(i64::from(got), y * 150 + x, "pixel {k}");
-            }
-        }
-    }
-
-    /// Steps at the limits of the code decode exactly, in both signs.
-    #[test]
-    fn steps_round_trip_through_a_code() {
-        for dx in -32..=31i64 {
-            for dy in [-32, -1, 0, 1, 31i64] {
-                let c = code(0x000f_ffff, dx, dy);
-                assert_eq!(c & (FRAC_MASK | FRAC_MASK << FRAC_FIELD), 0x000f_ffff);
-                assert_eq!(step(c, 1000, 3), (dy * 1000 + dx * 3) as isize, "{dx} {dy}");
-            }
-        }
-    }
 }
