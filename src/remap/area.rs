@@ -41,19 +41,13 @@ pub struct AreaPlan {
     base: Option<FixedPlan>,
     /// Without a base: runs `(start, len)` of output pixels no row writes, the fill value.
     fill_runs: Vec<(u32, u32)>,
-    /// While building: the output pixel of each sparse row, and the weight of the fill
-    /// value in it (0 almost everywhere). Built: empty.
+    /// Output pixel of each sparse row.
     targets: Vec<u32>,
+    /// Weight of the fill value in each row (0 almost everywhere).
     fill_weights: Vec<u16>,
-    /// While building: every row's taps (`starts` indexes `offsets` and `weights`). Built:
-    /// empty (the rows are in the buckets and in `narrow` and `wide`).
     starts: Vec<u32>,
     offsets: Vec<u32>,
     weights: Vec<u16>,
-    /// The rows longer than the largest bucket whose weights differ by at most 255 (an RF's
-    /// footprint, every pixel weighing the same up to rounding), and the others.
-    narrow: LongRows<u8>,
-    wide: LongRows<u16>,
     max_off: usize,
     fill: [u8; 3],
     /// The rows regrouped by tap count (padded to the bucket's `k` with zero-weight taps
@@ -167,150 +161,6 @@ fn pairs(os: &[u32], ws: &[u16], ch: u32, len: usize) -> Vec<(u32, u32)> {
     out
 }
 
-/// Sparse rows too long for a bucket: per row its output pixel, fill weight and a weight
-/// `base` added to each of its weights `W`; its taps as spans `(offset, taps)` of
-/// horizontally adjacent source pixels (a row's taps are sorted by offset), each read with
-/// one bounds check. An RF's footprint is a few input-row spans of many pixels that all
-/// weigh the same up to rounding: a span costs 8 bytes and a tap one byte of weight,
-/// where each tap took a 4-byte offset and a 2-byte weight.
-#[derive(Debug, Clone)]
-struct LongRows<W> {
-    targets: Vec<u32>,
-    fill_weights: Vec<u16>,
-    base: Vec<u16>,
-    /// Index of each row's first weight in `weights` (and one past the last row's).
-    starts: Vec<u32>,
-    weights: Vec<W>,
-    /// Index of each row's first span in `spans` (and one past the last row's).
-    span_starts: Vec<u32>,
-    spans: Vec<(u32, u32)>,
-}
-
-impl<W: Copy + Into<u32>> LongRows<W> {
-    fn new() -> Self {
-        LongRows {
-            targets: Vec::new(),
-            fill_weights: Vec::new(),
-            base: Vec::new(),
-            starts: vec![0],
-            weights: Vec::new(),
-            span_starts: vec![0],
-            spans: Vec::new(),
-        }
-    }
-
-    /// Add the row of output pixel `t`: taps at `offsets` (sorted; pixels `ch` bytes
-    /// apart are adjacent) weighing `base + weights`.
-    fn push(
-        &mut self,
-        t: u32,
-        fill_weight: u16,
-        base: u16,
-        offsets: &[u32],
-        weights: impl Iterator<Item = W>,
-        ch: u32,
-    ) {
-        self.targets.push(t);
-        self.fill_weights.push(fill_weight);
-        self.base.push(base);
-        self.weights.extend(weights);
-        self.starts.push(self.weights.len() as u32);
-        let first = self.spans.len();
-        for &o in offsets {
-            // The last span, if it is this row's and ends just before `o`.
-            let own = self.spans.len() > first;
-            match self.spans.last_mut() {
-                Some(last)
-                    if own
-                        && u64::from(last.0) + u64::from(last.1) * u64::from(ch)
-                            == u64::from(o) =>
-                {
-                    last.1 += 1
-                }
-                _ => self.spans.push((o, 1)),
-            }
-        }
-        self.span_starts.push(self.spans.len() as u32);
-    }
-
-    fn len(&self) -> usize {
-        self.targets.len()
-    }
-
-    fn taps(&self) -> usize {
-        self.weights.len()
-    }
-
-    fn frame_bytes(&self) -> usize {
-        std::mem::size_of_val(self.targets.as_slice())
-            + std::mem::size_of_val(self.fill_weights.as_slice())
-            + std::mem::size_of_val(self.base.as_slice())
-            + std::mem::size_of_val(self.starts.as_slice())
-            + std::mem::size_of_val(self.weights.as_slice())
-            + std::mem::size_of_val(self.span_starts.as_slice())
-            + std::mem::size_of_val(self.spans.as_slice())
-    }
-
-    fn touch(&self) -> u32 {
-        let mut acc = touch_words(&self.weights);
-        for v in [&self.targets, &self.starts, &self.span_starts] {
-            acc = acc.wrapping_add(touch_words(v));
-        }
-        for v in [&self.fill_weights, &self.base] {
-            acc = acc.wrapping_add(touch_words(v));
-        }
-        for sp in self.spans.iter().step_by(8) {
-            acc = acc.wrapping_add(sp.0);
-        }
-        acc
-    }
-
-    /// The rows of `CH`-byte pixels (1 or 3) into `d`, with the fill value `fill`.
-    #[inline(always)]
-    fn run<const CH: usize>(&self, s: &[u8], d: &mut [u8], fill: [u8; 3]) {
-        const HALF: u32 = 1 << (WEIGHT_BITS - 1);
-        for ((((&t, &fw), &base), r), sr) in self
-            .targets
-            .iter()
-            .zip(&self.fill_weights)
-            .zip(&self.base)
-            .zip(self.starts.windows(2))
-            .zip(self.span_starts.windows(2))
-        {
-            let t = t as usize * CH;
-            let (Some(ws), Some(spans), Some(out)) = (
-                self.weights.get(r[0] as usize..r[1] as usize),
-                self.spans.get(sr[0] as usize..sr[1] as usize),
-                d.get_mut(t..t + CH),
-            ) else {
-                continue;
-            };
-            let (fw, base) = (u32::from(fw), u32::from(base));
-            let mut acc = [0u32; CH];
-            for (a, &f) in acc.iter_mut().zip(&fill) {
-                *a = HALF + u32::from(f) * fw;
-            }
-            let mut k = 0usize;
-            for &(o, n) in spans {
-                let (o, n) = (o as usize, n as usize);
-                let (Some(px), Some(w)) = (s.get(o..o + CH * n), ws.get(k..k + n)) else {
-                    break;
-                };
-                k += n;
-                for (p, &w) in px.chunks_exact(CH).zip(w) {
-                    let w = base + w.into();
-                    for (a, &p) in acc.iter_mut().zip(p) {
-                        *a += u32::from(p) * w;
-                    }
-                }
-            }
-            for (o, a) in out.iter_mut().zip(acc) {
-                *o = (a >> WEIGHT_BITS).min(255) as u8;
-            }
-        }
-    }
-}
-
 /// Collects the taps of an [`AreaPlan`]: add a pixel's taps, close them with
 /// [`finish_pixel`](Self::finish_pixel) naming the output pixel, repeat; pixels never
 /// closed are the fill value.
@@ -347,8 +197,6 @@ impl AreaBuilder {
                 max_pair_end: 0,
                 quads: false,
                 starts,
-                narrow: LongRows::new(),
-                wide: LongRows::new(),
                 offsets: try_with_capacity("area plan", n.saturating_mul(4))?,
                 weights: try_with_capacity("area plan", n.saturating_mul(4))?,
                 fill,
@@ -458,7 +306,8 @@ impl AreaBuilder {
                 ..Bucket::default()
             })
             .collect();
-        let (mut narrow, mut wide) = (LongRows::new(), LongRows::new());
+        let (mut starts, mut offsets, mut weights) = (vec![0u32], Vec::new(), Vec::new());
+        let (mut targets, mut fill_weights) = (Vec::new(), Vec::new());
         let mut max_pair_end = 0usize;
         // Gray8 rows read four adjacent pixels per load, Rgb8 rows two.
         let quad = ch == 1 && frame_len >= 4;
@@ -494,14 +343,11 @@ impl AreaBuilder {
                     }
                 }
                 None => {
-                    let lo = ws.iter().copied().min().unwrap_or(0);
-                    let hi = ws.iter().copied().max().unwrap_or(0);
-                    if hi - lo <= u16::from(u8::MAX) {
-                        let deltas = ws.iter().map(|&w| (w - lo) as u8);
-                        narrow.push(t, fw, lo, os, deltas, ch as u32);
-                    } else {
-                        wide.push(t, fw, 0, os, ws.iter().copied(), ch as u32);
-                    }
+                    targets.push(t);
+                    fill_weights.push(fw);
+                    offsets.extend_from_slice(os);
+                    weights.extend_from_slice(ws);
+                    starts.push(offsets.len() as u32);
                 }
             }
         }
@@ -532,13 +378,11 @@ impl AreaBuilder {
         p.quads = quad;
         p.max_pair_end = max_pair_end;
         p.buckets = buckets;
-        p.narrow = narrow;
-        p.wide = wide;
-        for v in [&mut p.targets, &mut p.starts, &mut p.offsets] {
-            *v = Vec::new();
-        }
-        p.fill_weights = Vec::new();
-        p.weights = Vec::new();
+        p.targets = targets;
+        p.fill_weights = fill_weights;
+        p.starts = starts;
+        p.offsets = offsets;
+        p.weights = weights;
         Ok(p)
     }
 }
@@ -601,26 +445,30 @@ impl AreaPlan {
             .as_ref()
             .map_or(0, |_| 4 * (self.out_width * self.out_height - rows));
         let bucketed: usize = self.buckets.iter().map(|b| b.offsets.len()).sum();
-        self.narrow.taps() + self.wide.taps() + bucketed + base
+        self.offsets.len() + bucketed + base
     }
 
     /// Bytes of the plan one frame reads (the base's, the buckets' and the long rows').
     pub fn frame_bytes(&self) -> usize {
+        use std::mem::size_of_val;
         let buckets: usize = self
             .buckets
             .iter()
             .map(|b| {
-                std::mem::size_of_val(b.targets.as_slice())
-                    + std::mem::size_of_val(b.fill_weights.as_slice())
-                    + std::mem::size_of_val(b.offsets.as_slice())
-                    + std::mem::size_of_val(b.weights.as_slice())
-                    + std::mem::size_of_val(b.weights_hi.as_slice())
+                size_of_val(b.targets.as_slice())
+                    + size_of_val(b.fill_weights.as_slice())
+                    + size_of_val(b.offsets.as_slice())
+                    + size_of_val(b.weights.as_slice())
+                    + size_of_val(b.weights_hi.as_slice())
             })
             .sum();
         self.base.as_ref().map_or(0, FixedPlan::frame_bytes)
-            + std::mem::size_of_val(self.fill_runs.as_slice())
-            + self.narrow.frame_bytes()
-            + self.wide.frame_bytes()
+            + size_of_val(self.fill_runs.as_slice())
+            + size_of_val(self.targets.as_slice())
+            + size_of_val(self.fill_weights.as_slice())
+            + size_of_val(self.starts.as_slice())
+            + size_of_val(self.offsets.as_slice())
+            + size_of_val(self.weights.as_slice())
             + buckets
     }
 
@@ -634,18 +482,19 @@ impl AreaPlan {
             }
             acc = acc.wrapping_add(touch_words(&b.fill_weights));
         }
+        for v in [&self.targets, &self.starts, &self.offsets] {
+            acc = acc.wrapping_add(touch_words(v));
+        }
         for r in self.fill_runs.iter().step_by(8) {
             acc = acc.wrapping_add(r.0);
         }
-        acc.wrapping_add(self.narrow.touch())
-            .wrapping_add(self.wide.touch())
+        acc.wrapping_add(touch_words(&self.fill_weights))
+            .wrapping_add(touch_words(&self.weights))
     }
 
     /// Output pixels averaged by sparse rows (the rest come from the bilinear base).
     pub fn sparse_rows(&self) -> usize {
-        self.narrow.len()
-            + self.wide.len()
-            + self.buckets.iter().map(|b| b.targets.len()).sum::<usize>()
+        self.targets.len() + self.buckets.iter().map(|b| b.targets.len()).sum::<usize>()
     }
 
     /// Remap one frame into `dst`.
@@ -681,8 +530,9 @@ impl AreaPlan {
         }
         let fill = self.fill.map(u32::from);
         let d = dst.data();
-        // SAFETY: every bucket pair (padding included, at offset 0) reads below
-        // max_pair_end ≤ s.len() (checked above).
+        // SAFETY: every sparse-row offset is ≤ max_off with max_off + ch ≤ s.len(), and
+        // every bucket pair (padding included, at offset 0) reads below max_pair_end ≤
+        // s.len() (checked above).
         unsafe {
             match self.input.kind {
                 PixelKind::Gray8 => {
@@ -695,6 +545,7 @@ impl AreaPlan {
                             }
                         }
                     }
+                    self.rows_gray(s, d)
                 }
                 PixelKind::Rgb8 => {
                     if !self.buckets_fast(s, d, fill, true) {
@@ -702,18 +553,8 @@ impl AreaPlan {
                             bucket_dispatch!(b.k, bucket_rgb, s, b, d, fill);
                         }
                     }
+                    self.rows_rgb(s, d)
                 }
-            }
-        }
-        // The long rows read their spans through checked slices.
-        match self.input.kind {
-            PixelKind::Gray8 => {
-                self.narrow.run::<1>(s, d, self.fill);
-                self.wide.run::<1>(s, d, self.fill);
-            }
-            PixelKind::Rgb8 => {
-                self.narrow.run::<3>(s, d, self.fill);
-                self.wide.run::<3>(s, d, self.fill);
             }
         }
         Ok(())
@@ -735,6 +576,82 @@ impl AreaPlan {
             return true;
         }
         false
+    }
+
+    /// The long rows (beyond the largest bucket), Gray8, with unchecked source reads.
+    ///
+    /// # Safety
+    /// `max_off + 1 <= s.len()`.
+    unsafe fn rows_gray(&self, s: &[u8], d: &mut [u8]) {
+        const HALF: u32 = 1 << (WEIGHT_BITS - 1);
+        let fill = u32::from(self.fill[0]);
+        let base = s.as_ptr();
+        for ((&t, &fw), r) in self
+            .targets
+            .iter()
+            .zip(&self.fill_weights)
+            .zip(self.starts.windows(2))
+        {
+            let (a, b) = (r[0] as usize, r[1] as usize);
+            let (Some(os), Some(ws), Some(out)) = (
+                self.offsets.get(a..b),
+                self.weights.get(a..b),
+                d.get_mut(t as usize),
+            ) else {
+                continue;
+            };
+            let mut acc = HALF + fill * u32::from(fw);
+            for (&o, &w) in os.iter().zip(ws) {
+                // SAFETY: o ≤ max_off < s.len() (the caller's guarantee).
+                let p = unsafe { *base.add(o as usize) };
+                acc += u32::from(p) * u32::from(w);
+            }
+            *out = (acc >> WEIGHT_BITS).min(255) as u8;
+        }
+    }
+
+    /// The long rows (beyond the largest bucket), Rgb8, with unchecked source reads.
+    ///
+    /// # Safety
+    /// `max_off + 3 <= s.len()`.
+    unsafe fn rows_rgb(&self, s: &[u8], d: &mut [u8]) {
+        const HALF: u32 = 1 << (WEIGHT_BITS - 1);
+        let base = s.as_ptr();
+        for ((&t, &fw), r) in self
+            .targets
+            .iter()
+            .zip(&self.fill_weights)
+            .zip(self.starts.windows(2))
+        {
+            let (a, b) = (r[0] as usize, r[1] as usize);
+            let t = t as usize * 3;
+            let (Some(os), Some(ws), Some(out)) = (
+                self.offsets.get(a..b),
+                self.weights.get(a..b),
+                d.get_mut(t..t + 3),
+            ) else {
+                continue;
+            };
+            let fw = u32::from(fw);
+            let mut acc = self.fill.map(|f| HALF + u32::from(f) * fw);
+            for (&o, &w) in os.iter().zip(ws) {
+                let w = u32::from(w);
+                // SAFETY: o + 2 ≤ max_off + 2 < s.len() (the caller's guarantee).
+                let p = unsafe {
+                    [
+                        *base.add(o as usize),
+                        *base.add(o as usize + 1),
+                        *base.add(o as usize + 2),
+                    ]
+                };
+                acc[0] += u32::from(p[0]) * w;
+                acc[1] += u32::from(p[1]) * w;
+                acc[2] += u32::from(p[2]) * w;
+            }
+            for c in 0..3 {
+                out[c] = (acc[c] >> WEIGHT_BITS).min(255) as u8;
+            }
+        }
     }
 }
 
@@ -1004,9 +921,9 @@ mod tests {
     use super::*;
     use crate::remap::image::Image;
 
-    /// Every row of a plan, bucketed (short) or long (read in spans), is exactly the
+    /// Every row of a plan, bucketed (short) or long, is exactly the
     /// weighted sum of its taps as the builder quantised them: footprints from 1 to 400
-    /// pixels (a 20 × 20 box is far past the largest bucket), holes in them (spans break),
+    /// pixels (a 20 × 20 box is far past the largest bucket), holes in them,
     /// a fill weight, both pixel kinds.
     #[test]
     fn every_row_is_the_exact_sum_of_its_taps() {
@@ -1034,11 +951,7 @@ mod tests {
             assert!(long_rows > 10, "{long_rows}");
             let taps = b.plan.clone();
             let plan = b.build().unwrap();
-            assert!(
-                plan.narrow.len() > 10,
-                "narrow long rows: {}",
-                plan.narrow.len()
-            );
+            assert!(plan.targets.len() > 10, "long rows: {}", plan.targets.len());
             let ch = kind.channels();
             let mut src = Image::new(w, h, kind).unwrap();
             for (k, p) in src.data.iter_mut().enumerate() {
