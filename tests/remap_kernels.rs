@@ -454,6 +454,23 @@ fn area_without_a_base_fills_what_the_map_does_not_show() {
 /// from the LUT with nothing precomputed: the exact arithmetic `FixedPlan` promises
 /// (one rounding to `bits` fraction bits, two horizontal lerps, a vertical one, one
 /// rounding shift; neighbours off the input are the fill value).
+/// Every pixel of `out` is what [`fixed_reference`] gives for its LUT position.
+fn assert_is_fixed_reference(
+    out: &Image,
+    lut: &Lut,
+    img: &Image,
+    bits: u32,
+    fill: [u8; 3],
+    what: impl Fn(usize) -> String,
+) {
+    let ch = out.kind.channels();
+    let mut want = vec![0u8; ch];
+    for (i, (got, p)) in out.data.chunks_exact(ch).zip(lut.positions()).enumerate() {
+        fixed_reference(img, *p, bits, fill, &mut want);
+        assert_eq!(got, &want[..], "{}", what(i));
+    }
+}
+
 fn fixed_reference(src: &Image, p: [f64; 2], bits: u32, fill: [u8; 3], out: &mut [u8]) {
     let ch = src.kind.channels();
     let (w, h) = (src.width as i64, src.height as i64);
@@ -530,20 +547,14 @@ fn fixed_point_plans_are_bit_exact_on_every_default_view() {
                         .unwrap();
                     let mut out = Image::new(view.width(), view.height(), kind).unwrap();
                     plan.run(&src, &mut out.as_mut()).unwrap();
-                    let ch = kind.channels();
-                    let mut want = vec![0u8; ch];
-                    for (i, (got, p)) in out.data.chunks_exact(ch).zip(lut.positions()).enumerate()
-                    {
-                        fixed_reference(&img, *p, bits, fill, &mut want);
-                        assert_eq!(
-                            got,
-                            &want[..],
+                    assert_is_fixed_reference(&out, &lut, &img, bits, fill, |i| {
+                        format!(
                             "{w}x{h} {} {kind} fixed{bits}: pixel {i} ({}, {})",
                             view.name(),
                             i % view.width(),
                             i / view.width()
-                        );
-                    }
+                        )
+                    });
                 }
             }
         }
@@ -619,17 +630,9 @@ fn fixed_point_is_bit_exact_where_sources_jump() {
                         .unwrap();
                     let mut out = Image::new(64, 48, kind).unwrap();
                     plan.run(&src, &mut out.as_mut()).unwrap();
-                    let ch = kind.channels();
-                    let mut want = vec![0u8; ch];
-                    for (i, (got, p)) in out.data.chunks_exact(ch).zip(lut.positions()).enumerate()
-                    {
-                        fixed_reference(&img, *p, bits, fill, &mut want);
-                        assert_eq!(
-                            got,
-                            &want[..],
-                            "{name} {kind} fixed{bits} {walk:?} pixel {i}"
-                        );
-                    }
+                    assert_is_fixed_reference(&out, &lut, &img, bits, fill, |i| {
+                        format!("{name} {kind} fixed{bits} {walk:?} pixel {i}")
+                    });
                 }
             }
         }

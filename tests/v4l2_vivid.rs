@@ -116,8 +116,8 @@ const LIBCAMERA_CHECKS: &[&str] = &[
     "guest_libcamera_run_end_to_end",
     "guest_libcamera_record_and_daemon_config",
     "guest_libcamera_calibrate_from_the_camera",
-    "guest_libcamera_daemon_publishes_and_records",
     "guest_libcamera_unplug_is_disconnected_and_replug_reopens",
+    "guest_libcamera_daemon_publishes_and_records",
 ];
 
 #[test]

@@ -328,6 +328,28 @@ fn left_running(device: &str, id: &str) -> SourceError {
 /// The handle sources share; the thread ends when the last one is dropped.
 struct Service {
     tx: Sender<Cmd>,
+    /// Closed (sender dropped) by the service thread once its CameraManager is gone.
+    finished: Receiver<()>,
+}
+
+/// How long the last handle waits for the service thread to destroy the CameraManager.
+const TEARDOWN_TIMEOUT: Duration = Duration::from_secs(10);
+
+impl Drop for Service {
+    /// The last handle closes the command channel and waits (bounded) until the thread
+    /// has destroyed its CameraManager: a process that exits right after closing its last
+    /// source must not run libcamera's static destructors while the manager is still
+    /// being torn down on the service thread (seen as a SIGSEGV at exit in a test that
+    /// opened three managers in a row).
+    fn drop(&mut self) {
+        let (closed, _) = bounded(1);
+        drop(std::mem::replace(&mut self.tx, closed));
+        if self.finished.recv_timeout(TEARDOWN_TIMEOUT) == Err(RecvTimeoutError::Timeout) {
+            tracing::warn!(
+                "libcamera: the camera manager was not torn down within {TEARDOWN_TIMEOUT:?}"
+            );
+        }
+    }
 }
 
 static SERVICE: Mutex<Weak<Service>> = Mutex::new(Weak::new());
@@ -342,15 +364,19 @@ fn service() -> Result<Arc<Service>, SourceError> {
     // Every queued command gets a reply or is dropped with the thread; 64 covers many
     // sources' re-queues between two turns of the loop.
     let (tx, rx) = bounded::<Cmd>(64);
+    let (done, finished) = bounded::<()>(1);
     std::thread::Builder::new()
         .name("fovea-libcamera".into())
-        .spawn(move || service_main(rx))
+        .spawn(move || {
+            service_main(rx);
+            drop(done);
+        })
         .map_err(|source| SourceError::Io {
             device: "libcamera".into(),
             op: "start the libcamera service thread".into(),
             source,
         })?;
-    let s = Arc::new(Service { tx });
+    let s = Arc::new(Service { tx, finished });
     *current = Arc::downgrade(&s);
     Ok(s)
 }
