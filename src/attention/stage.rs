@@ -89,6 +89,8 @@ pub struct Attention {
     flow_rows: Vec<f32>,
     flow_slot: Vec<u32>,
     flow_touched: Vec<usize>,
+    /// The costs of an event's displacements, once each ([`search_flow`]).
+    flow_costs: Vec<f64>,
     ego: EgoMotion,
     frames: u64,
     attention: Option<AttentionPoint>,
@@ -188,6 +190,68 @@ fn sad(a: &[f32], b: &[f32]) -> f32 {
     }
     let tail: f32 = at.iter().zip(bt).map(|(p, q)| (p - q).abs()).sum();
     lanes.iter().sum::<f32>() + tail
+}
+
+/// An event's block-matching box in band coordinates: `bw` columns from `xa` (wrapping
+/// around the circle), rows `ya..yb`.
+#[derive(Debug, Clone, Copy)]
+struct EventBox {
+    xa: usize,
+    bw: usize,
+    ya: usize,
+    yb: usize,
+}
+
+/// The block-matching search over whole displacements within ±`b`: every other one, then
+/// the neighbours of the best, then a parabola through the best's neighbours on each axis.
+/// `cost` is asked once per displacement (`memo` keeps them: (2b + 3)² slots, displacements
+/// up to b + 1). The sub-pixel displacement (columns, rows), or `None` when no cost is
+/// finite.
+fn search_flow(
+    b: isize,
+    memo: &mut [f64],
+    mut cost: impl FnMut(isize, isize) -> f64,
+) -> Option<(f64, f64)> {
+    let side = 2 * b + 3;
+    memo.fill(f64::NAN);
+    let mut cost = |dx: isize, dy: isize| -> f64 {
+        let i = (dy + b + 1) * side + dx + b + 1;
+        match usize::try_from(i).ok().and_then(|i| memo.get_mut(i)) {
+            Some(m) if !m.is_nan() => *m,
+            Some(m) => {
+                *m = cost(dx, dy);
+                *m
+            }
+            None => cost(dx, dy),
+        }
+    };
+    let mut best = (f64::INFINITY, 0isize, 0isize);
+    for dy in (-b..=b).step_by(2) {
+        for dx in (-b..=b).step_by(2) {
+            let v = cost(dx, dy);
+            if v < best.0 {
+                best = (v, dx, dy);
+            }
+        }
+    }
+    let (cx0, cy0) = (best.1, best.2);
+    for dy in cy0 - 1..=cy0 + 1 {
+        for dx in cx0 - 1..=cx0 + 1 {
+            if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
+                let v = cost(dx, dy);
+                if v < best.0 {
+                    best = (v, dx, dy);
+                }
+            }
+        }
+    }
+    if !best.0.is_finite() {
+        return None;
+    }
+    let (_, bx, by) = best;
+    let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
+    let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+    Some((fx, fy))
 }
 
 impl Attention {
@@ -385,6 +449,7 @@ impl Attention {
             flow_rows: vec![0.0; flow_pool_rows * (FLOW_MAX_W + 2 * flow_pad)],
             flow_slot: vec![u32::MAX; bh],
             flow_touched: Vec::with_capacity(flow_pool_rows),
+            flow_costs: vec![f64::NAN; (2 * flow_pad + 1).pow(2)],
             ego: EgoMotion::default(),
             frames: 0,
             attention: None,
@@ -1031,39 +1096,10 @@ impl Attention {
     /// columns wider on each side (a whole-column displacement is then an offset into
     /// it), so a cost is a sum of absolute differences of two buffers.
     fn event_flow(&mut self, start: usize, end: usize) -> (f64, f64) {
-        let ncx = self.cx.len() - 1;
         let (w, bh) = (self.w, self.bh);
-        let Some(&first) = self.members.get(start) else {
+        let Some(EventBox { xa, bw, ya, yb }) = self.event_box(start, end) else {
             return (0.0, 0.0);
         };
-        let c_ref = (first % ncx) as isize;
-        let half = (ncx / 2) as isize;
-        let (mut dmin, mut dmax) = (0isize, 0isize);
-        let (mut ya, mut yb) = (usize::MAX, 0usize);
-        for &i in &self.members[start..end] {
-            let r = self.first_periphery + i / ncx;
-            ya = ya.min(self.cy[r]);
-            yb = yb.max(self.cy[r + 1]);
-            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
-            dmin = dmin.min(d);
-            dmax = dmax.max(d);
-        }
-        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
-        let mut xa = self.cx[c_first];
-        let mut bw: usize = (dmin..=dmax)
-            .map(|d| {
-                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
-                self.cx[c + 1] - self.cx[c]
-            })
-            .sum();
-        if bw > FLOW_MAX_W {
-            xa = (xa + (bw - FLOW_MAX_W) / 2) % w;
-            bw = FLOW_MAX_W;
-        }
-        let bw = bw.min(w);
-        if ya >= yb || bw == 0 {
-            return (0.0, 0.0);
-        }
         let row_step = (yb - ya).div_ceil(FLOW_MAX_ROWS).max(1);
         let rows = (yb - ya).div_ceil(row_step);
         let shift = self.ego.dphi / self.dphi;
@@ -1130,42 +1166,51 @@ impl Attention {
                 f64::from(acc) / n as f64
             }
         };
-        // Every other displacement, then the neighbours of the best.
-        let mut best = (f64::INFINITY, 0isize, 0isize);
-        for dy in (-b..=b).step_by(2) {
-            for dx in (-b..=b).step_by(2) {
-                let v = cost(dx, dy);
-                if v < best.0 {
-                    best = (v, dx, dy);
-                }
-            }
-        }
-        let (cx0, cy0) = (best.1, best.2);
-        for dy in cy0 - 1..=cy0 + 1 {
-            for dx in cx0 - 1..=cx0 + 1 {
-                if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                    let v = cost(dx, dy);
-                    if v < best.0 {
-                        best = (v, dx, dy);
-                    }
-                }
-            }
-        }
-        let flow = if best.0.is_finite() {
-            let (_, bx, by) = best;
-            let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
-            let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
-            let mid = ((ya + yb) / 2).min(bh - 1);
+        let mid = ((ya + yb) / 2).min(bh - 1);
+        let flow = search_flow(b, &mut self.flow_costs, cost).map_or((0.0, 0.0), |(fx, fy)| {
             (fy * self.dtheta[mid], fx * self.dphi)
-        } else {
-            (0.0, 0.0)
-        };
+        });
         for yy in self.flow_touched.drain(..) {
             if let Some(s) = self.flow_slot.get_mut(yy) {
                 *s = u32::MAX;
             }
         }
         flow
+    }
+
+    /// The box around an event's cells: every row of cells it touches, the columns from
+    /// its first to its last cell around the circle, at most [`FLOW_MAX_W`] wide (centred);
+    /// `None` for an empty one.
+    fn event_box(&self, start: usize, end: usize) -> Option<EventBox> {
+        let ncx = self.cx.len() - 1;
+        let w = self.w;
+        let first = *self.members.get(start)?;
+        let c_ref = (first % ncx) as isize;
+        let half = (ncx / 2) as isize;
+        let (mut dmin, mut dmax) = (0isize, 0isize);
+        let (mut ya, mut yb) = (usize::MAX, 0usize);
+        for &i in self.members.get(start..end)? {
+            let r = self.first_periphery + i / ncx;
+            ya = ya.min(self.cy[r]);
+            yb = yb.max(self.cy[r + 1]);
+            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
+        let mut xa = self.cx[c_first];
+        let mut bw: usize = (dmin..=dmax)
+            .map(|d| {
+                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
+                self.cx[c + 1] - self.cx[c]
+            })
+            .sum();
+        if bw > FLOW_MAX_W {
+            xa = (xa + (bw - FLOW_MAX_W) / 2) % w;
+            bw = FLOW_MAX_W;
+        }
+        let bw = bw.min(w);
+        (ya < yb && bw > 0).then_some(EventBox { xa, bw, ya, yb })
     }
 
     /// The block-matching search radius in working pixels.
@@ -1259,121 +1304,50 @@ mod tests {
     }
 
     /// The block matching as it was before the warped rows were shared: every cost warps
-    /// its rows again.
+    /// its rows of the previous frame again (the same box and search).
     fn event_flow_reference(st: &Attention, start: usize, end: usize) -> (f64, f64) {
-        let this = st;
-        /// The box's largest width (columns) and the rows it uses at most (rows are
-        /// subsampled beyond): bounded work per event.
-        const MAX_W: usize = 96;
-        const MAX_ROWS: usize = 32;
-        let ncx = this.cx.len() - 1;
-        let (w, bh) = (this.w, this.bh);
-        let Some(&first) = this.members.get(start) else {
+        let (w, bh) = (st.w, st.bh);
+        let Some(EventBox { xa, bw, ya, yb }) = st.event_box(start, end) else {
             return (0.0, 0.0);
         };
-        let c_ref = (first % ncx) as isize;
-        let half = (ncx / 2) as isize;
-        let (mut dmin, mut dmax) = (0isize, 0isize);
-        let (mut ya, mut yb) = (usize::MAX, 0usize);
-        for &i in &this.members[start..end] {
-            let r = this.first_periphery + i / ncx;
-            ya = ya.min(this.cy[r]);
-            yb = yb.max(this.cy[r + 1]);
-            let d = ((i % ncx) as isize - c_ref + half).rem_euclid(ncx as isize) - half;
-            dmin = dmin.min(d);
-            dmax = dmax.max(d);
-        }
-        let c_first = (c_ref + dmin).rem_euclid(ncx as isize) as usize;
-        let mut xa = this.cx[c_first];
-        let mut bw: usize = (dmin..=dmax)
-            .map(|d| {
-                let c = (c_ref + d).rem_euclid(ncx as isize) as usize;
-                this.cx[c + 1] - this.cx[c]
-            })
-            .sum();
-        if bw > MAX_W {
-            xa = (xa + (bw - MAX_W) / 2) % w;
-            bw = MAX_W;
-        }
-        let bw = bw.min(w);
-        if ya >= yb || bw == 0 {
-            return (0.0, 0.0);
-        }
-        let row_step = (yb - ya).div_ceil(MAX_ROWS).max(1);
+        let row_step = (yb - ya).div_ceil(FLOW_MAX_ROWS).max(1);
         let rows = (yb - ya).div_ceil(row_step);
-        let shift = this.ego.dphi / this.dphi;
-        let b = (this.config.search_px / this.k1).max(1) as isize;
-        // The current frame's box, once (a copy with wrap: shift 0 on exact rows).
-        let mut now = [[0.0f32; MAX_W]; MAX_ROWS];
+        let shift = st.ego.dphi / st.dphi;
+        let b = st.flow_radius() as isize;
+        let mut now = [[0.0f32; FLOW_MAX_W]; FLOW_MAX_ROWS];
         for (row, y) in now.iter_mut().zip((ya..yb).step_by(row_step)) {
-            warp_range(&this.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
+            warp_range(&st.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
         }
-        let mut then = [0.0f32; MAX_W];
-        let cost =
-            |dx: isize, dy: isize, now: &[[f32; MAX_W]; MAX_ROWS], then: &mut [f32; MAX_W]| {
-                let (mut acc, mut n) = (0.0f32, 0usize);
-                for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
-                    let yy = y as isize - dy;
-                    if yy < 0 || yy >= bh as isize {
-                        continue;
-                    }
-                    let ys = this.src_row[yy as usize];
-                    if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
-                        continue;
-                    }
-                    let shifted = shift + dx as f64;
-                    warp_range(&this.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
-                    acc += now[..bw]
-                        .iter()
-                        .zip(&then[..bw])
-                        .map(|(a, b)| (a - b).abs())
-                        .sum::<f32>();
-                    n += bw;
+        let mut then = [0.0f32; FLOW_MAX_W];
+        let cost = |dx: isize, dy: isize| {
+            let (mut acc, mut n) = (0.0f32, 0usize);
+            for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
+                let yy = y as isize - dy;
+                if yy < 0 || yy >= bh as isize {
+                    continue;
                 }
-                if n * 2 < rows * bw {
-                    f64::INFINITY
-                } else {
-                    f64::from(acc) / n as f64
+                let ys = st.src_row[yy as usize];
+                if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
+                    continue;
                 }
-            };
-        // Every other displacement, then the neighbours of the best.
-        let mut best = (f64::INFINITY, 0isize, 0isize);
-        for dy in (-b..=b).step_by(2) {
-            for dx in (-b..=b).step_by(2) {
-                let v = cost(dx, dy, &now, &mut then);
-                if v < best.0 {
-                    best = (v, dx, dy);
-                }
+                let shifted = shift + dx as f64;
+                warp_range(&st.prev, w, bh, ys, shifted, xa, &mut then[..bw]);
+                acc += now[..bw]
+                    .iter()
+                    .zip(&then[..bw])
+                    .map(|(a, b)| (a - b).abs())
+                    .sum::<f32>();
+                n += bw;
             }
-        }
-        let (cx0, cy0) = (best.1, best.2);
-        for dy in cy0 - 1..=cy0 + 1 {
-            for dx in cx0 - 1..=cx0 + 1 {
-                if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                    let v = cost(dx, dy, &now, &mut then);
-                    if v < best.0 {
-                        best = (v, dx, dy);
-                    }
-                }
+            if n * 2 < rows * bw {
+                f64::INFINITY
+            } else {
+                f64::from(acc) / n as f64
             }
-        }
-        if !best.0.is_finite() {
-            return (0.0, 0.0);
-        }
-        let (_, bx, by) = best;
-        let fx = bx as f64
-            + parabola(
-                cost(bx - 1, by, &now, &mut then),
-                best.0,
-                cost(bx + 1, by, &now, &mut then),
-            );
-        let fy = by as f64
-            + parabola(
-                cost(bx, by - 1, &now, &mut then),
-                best.0,
-                cost(bx, by + 1, &now, &mut then),
-            );
+        };
+        let mut memo = vec![f64::NAN; ((2 * b + 3) * (2 * b + 3)) as usize];
         let mid = ((ya + yb) / 2).min(bh - 1);
-        (fy * this.dtheta[mid], fx * this.dphi)
+        search_flow(b, &mut memo, cost)
+            .map_or((0.0, 0.0), |(fx, fy)| (fy * st.dtheta[mid], fx * st.dphi))
     }
 }
