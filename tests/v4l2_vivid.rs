@@ -1167,6 +1167,18 @@ fn daemon_frames(line: &str) -> Option<u64> {
     before.rsplit(", ").next()?.trim().parse().ok()
 }
 
+/// A fresh directory `dir` holding `fovea.ron` with `config`: (the directory, the
+/// config's path).
+fn daemon_config(dir: &str, config: &str) -> (PathBuf, String) {
+    let dir = PathBuf::from(dir);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("fovea.ron");
+    std::fs::write(&path, config).unwrap();
+    let path = path.to_str().unwrap().to_string();
+    (dir, path)
+}
+
 /// `fovea daemon` on a real driver, as it runs on a robot: a vivid camera with a rolling
 /// recording and PNG snapshots. vivid's `disconnect` unregisters the node; the daemon logs
 /// the loss, keeps the service up, reconnects and goes on publishing and recording; SIGTERM
@@ -1176,12 +1188,8 @@ fn daemon_frames(line: &str) -> Option<u64> {
 #[test]
 #[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
 fn guest_daemon_survives_disconnect() {
-    let dir = Path::new("/tmp/daemon");
-    let _ = std::fs::remove_dir_all(dir);
-    std::fs::create_dir_all(dir).unwrap();
-    let config = dir.join("fovea.ron");
-    std::fs::write(
-        &config,
+    let (dir, cfg) = daemon_config(
+        "/tmp/daemon",
         r#"DaemonConfig(
     stats_interval_s: 1.0,
     stall_timeout_s: 20.0,
@@ -1195,9 +1203,8 @@ fn guest_daemon_survives_disconnect() {
     )],
 )
 "#,
-    )
-    .unwrap();
-    let cfg = config.to_str().unwrap();
+    );
+    let cfg = cfg.as_str();
     let (out, err) = run_fovea(&["daemon", "--check", "--config", cfg]);
     eprintln!("{out}{err}");
     let mut d = RunChild::spawn_args(&["daemon", "--config", cfg]);
@@ -1848,13 +1855,9 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
 #[test]
 #[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
 fn guest_libcamera_daemon_publishes_and_records() {
-    let dir = Path::new("/tmp/daemon-lc");
-    let _ = std::fs::remove_dir_all(dir);
-    std::fs::create_dir_all(dir).unwrap();
-    let config = dir.join("fovea.ron");
-    std::fs::write(
-        &config,
-        format!(
+    let (dir, cfg) = daemon_config(
+        "/tmp/daemon-lc",
+        &format!(
             r#"DaemonConfig(
     stats_interval_s: 1.0,
     stall_timeout_s: 60.0,
@@ -1869,9 +1872,8 @@ fn guest_libcamera_daemon_publishes_and_records() {
 "#,
             lc::vimc_id()
         ),
-    )
-    .unwrap();
-    let cfg = config.to_str().unwrap();
+    );
+    let cfg = cfg.as_str();
     let mut d = RunChild::spawn_args(&["daemon", "--config", cfg]);
     let mut frames = 0;
     let deadline = Instant::now() + Duration::from_secs(80);
