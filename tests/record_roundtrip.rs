@@ -347,6 +347,37 @@ fn paced_replay_never_blocks_past_its_timeout() {
 }
 
 #[test]
+fn a_paced_replay_interrupted_by_timeouts_loses_no_frame() {
+    // 50 fps: the next frame is read 10 ms after a delivery and due 20 ms after it; timeouts
+    // of 0–3 ms interrupt both waits (before the read and before the frame is due) over and
+    // over, and every frame still comes, once, in order.
+    let path = tmp("paced-timeouts.mcap");
+    let want = record("GREY:16x8@50", 6, &path, RecorderOptions::default());
+    let mut replay = ReplaySource::open(
+        &path,
+        ReplayOptions {
+            pacing: Pacing::FixedRate(50.0),
+            ..ReplayOptions::default()
+        },
+    )
+    .unwrap();
+    let pool = FramePool::new(2);
+    let mut got = Vec::new();
+    let mut timeouts = 0;
+    for i in 0..10_000u64 {
+        match replay.next_frame(&pool, Duration::from_millis(i % 4)) {
+            Ok(f) => got.push(Owned::from(&f)),
+            Err(SourceError::Timeout { .. }) => timeouts += 1,
+            Err(SourceError::EndOfStream { .. }) => break,
+            Err(e) => panic!("{e}"),
+        }
+    }
+    assert_same(&got, &want);
+    assert!(timeouts > 0, "the timeouts never interrupted a wait");
+    assert_eq!(replay.stats().timeouts, timeouts);
+}
+
+#[test]
 fn two_streams_in_one_file() {
     let path = tmp("two.mcap");
     let mut a = pattern("YUYV:16x8@10");

@@ -6,7 +6,11 @@
 //! bounded channels as `Arc`s, the decoded frame is one buffer reused in place, and every
 //! view's output comes from its [`ArcRing`] (a slot is reused once every subscriber has
 //! dropped it). The processing thread works on the jobs too, so with `n` cores `n` views
-//! are rendered at once; jobs go out costliest first.
+//! are rendered at once; jobs go out costliest first. A view that takes much more than its
+//! share of the work (the default set's `whole`: 60 %) is a job per band of rows
+//! ([`super::viewset::Band`]), so that it is shared too rather than being the frame's
+//! latency on its own; bands render into buffers of their own, which the processing thread
+//! copies into the view's slot once all are in.
 //!
 //! Between two frames the thread takes a reconfiguration ([`Reload`]) if one is waiting:
 //! the new view set was built by the caller, so the swap costs no frame.
@@ -52,7 +56,16 @@ struct Job {
     set: Arc<ViewSet>,
     index: usize,
     src: Input,
-    slot: Arc<ViewFrame>,
+    target: Target,
+}
+
+/// Where a job renders: a view's published slot, or one band of a view rendered in bands
+/// ([`super::viewset::Band`]) into a buffer of its own, which the processing thread copies
+/// into the slot it holds (a worker cannot borrow part of it: the copy is 1/n of the view,
+/// ~10 µs for a band of the 512 × 512 `whole`).
+enum Target {
+    View(Arc<ViewFrame>),
+    Band { band: usize, buf: Image },
 }
 
 /// What the views of a frame are rendered from: the decoded buffer, or the captured
@@ -82,7 +95,7 @@ enum JobError {
 
 struct Done {
     index: usize,
-    slot: Arc<ViewFrame>,
+    target: Target,
     result: Result<(), JobError>,
 }
 
@@ -127,35 +140,40 @@ fn run_job(job: Job) -> Done {
         set,
         index,
         src,
-        mut slot,
+        mut target,
     } = job;
-    let result = match Arc::get_mut(&mut slot) {
-        None => Err(JobError::Shared),
-        Some(out) => {
+    let view = set.views().get(index);
+    let (plan, out) = match &mut target {
+        Target::View(slot) => (
+            view.map(|v| v.plan()),
+            Arc::get_mut(slot).map(|vf| &mut vf.image),
+        ),
+        Target::Band { band, buf } => (
+            view.and_then(|v| v.bands().get(*band)).map(|b| &b.plan),
+            Some(buf),
+        ),
+    };
+    let result = match (plan, out) {
+        (Some(plan), Some(out)) => {
             let layout = set.layout();
             match ImageRef::packed(src.bytes(), layout.width, layout.height, layout.kind) {
                 Err(e) => Err(JobError::Remap(e)),
-                Ok(img) => match set.views().get(index) {
-                    None => Err(JobError::Shared),
-                    Some(view) => {
-                        let plan = view.plan();
-                        match catch_unwind(AssertUnwindSafe(|| {
-                            plan.run(&img, &mut out.image.as_mut())
-                        })) {
-                            Ok(r) => r.map_err(JobError::Remap),
-                            Err(p) => Err(JobError::Panicked(panic_message(&*p))),
-                        }
+                Ok(img) => {
+                    match catch_unwind(AssertUnwindSafe(|| plan.run(&img, &mut out.as_mut()))) {
+                        Ok(r) => r.map_err(JobError::Remap),
+                        Err(p) => Err(JobError::Panicked(panic_message(&*p))),
                     }
-                },
+                }
             }
         }
+        _ => Err(JobError::Shared),
     };
     // Let go of the input before reporting, so the processing thread may reuse it.
     drop(src);
     drop(set);
     Done {
         index,
-        slot,
+        target,
         result,
     }
 }
@@ -183,6 +201,31 @@ struct State {
     last_failure: Option<String>,
     /// The attention stage, when the set has one.
     attention: Option<AttentionState>,
+    /// Per view: the frame being rendered in bands.
+    banded: Vec<Banded>,
+}
+
+/// A view rendered in bands, this frame: its slot (held until every band is in), the bands
+/// still out, the first failure, and each band's buffer (allocated on the first frame,
+/// then reused).
+#[derive(Default)]
+struct Banded {
+    /// Whether this frame's first band has been handed out (the slot taken or failed).
+    taken: bool,
+    slot: Option<Arc<ViewFrame>>,
+    left: usize,
+    failure: Option<JobError>,
+    bufs: Vec<Option<Image>>,
+}
+
+fn banded_for(set: &ViewSet) -> Vec<Banded> {
+    set.views()
+        .iter()
+        .map(|v| Banded {
+            bufs: v.bands().iter().map(|_| None).collect(),
+            ..Banded::default()
+        })
+        .collect()
 }
 
 /// The running attention stage: a copy of the set's plan, its input of this frame, its
@@ -225,6 +268,7 @@ impl ProcessCtx {
     pub(crate) fn run(self, rx: Receiver<Captured>) {
         let mut state = State {
             rings: rings_for(&self.set),
+            banded: banded_for(&self.set),
             attention: attention_for(&self.set),
             set: self.set.clone(),
             failed_size: None,
@@ -233,7 +277,7 @@ impl ProcessCtx {
             last_failure: None,
         };
         // Room for every view of a frame and the wake-ups sent before it.
-        let cap = super::viewset::MAX_VIEWS + 8;
+        let cap = super::viewset::MAX_JOBS + 8;
         let (jobs_tx, jobs_rx) = bounded::<Work>(cap);
         let (done_tx, done_rx) = bounded::<Done>(cap);
         std::thread::scope(|scope| {
@@ -318,6 +362,7 @@ impl ProcessCtx {
         let Reload { set, done } = reload;
         let change = ViewsChange::between(&state.set, &set);
         state.rings = rings_for(&set);
+        state.banded = banded_for(&set);
         state.attention = attention_for(&set);
         state.set = Arc::new(set);
         state.failed_size = None;
@@ -340,6 +385,7 @@ impl ProcessCtx {
         match state.set.for_size(size.0, size.1) {
             Ok(set) => {
                 state.rings = rings_for(&set);
+                state.banded = banded_for(&set);
                 state.attention = attention_for(&set);
                 state.set = Arc::new(set);
                 state.failed_size = None;
@@ -403,16 +449,39 @@ impl ProcessCtx {
         // just handled the frame; the polling workers take the others at once.
         let mut local: Option<Job> = None;
         let set = state.set.clone();
+        // Bands of the last frame still out (only if a worker died mid-job) are given up.
+        for (i, b) in state.banded.iter_mut().enumerate() {
+            if let (Some(slot), Some(ring)) = (b.slot.take(), state.rings.get_mut(i)) {
+                ring.put(slot);
+            }
+            b.taken = false;
+            b.left = 0;
+            b.failure = None;
+        }
         // The attention stage's view first (its stage then runs while the rest render),
-        // the others costliest first.
-        let first = state.attention.as_ref().map(|a| a.index);
-        let order = first
-            .into_iter()
-            .chain(set.order().iter().copied().filter(|&i| Some(i) != first));
-        for i in order {
+        // the others costliest first; a view in bands is a job per band.
+        for &piece in set.pieces() {
+            let i = piece.view;
             let Some(view) = set.views().get(i) else {
                 continue;
             };
+            if let Some(band) = piece.band {
+                let Some(target) = self.band_target(state, i, band, &frame) else {
+                    continue;
+                };
+                let job = Job {
+                    set: set.clone(),
+                    index: i,
+                    src: input.clone(),
+                    target,
+                };
+                if let Some(done) = self.hand_out(job, &mut local, &mut pending, jobs_tx) {
+                    if self.finish_view(state, done, at) {
+                        ok += 1;
+                    }
+                }
+                continue;
+            }
             let slot = state.rings[i].take(|| {
                 let (w, h) = view.size();
                 Image::new(w, h, layout.kind).map(|image| ViewFrame {
@@ -440,24 +509,11 @@ impl ProcessCtx {
                 set: set.clone(),
                 index: i,
                 src: input.clone(),
-                slot,
+                target: Target::View(slot),
             };
-            if self.low_latency && self.workers > 0 && local.is_none() {
-                local = Some(job);
-                continue;
-            }
-            match jobs_tx.try_send(Work::Render(job)) {
-                Ok(()) => pending += 1,
-                // Cannot happen (the channel holds MAX_VIEWS jobs and the wake-ups and is
-                // empty between frames); render it here rather than lose it.
-                Err(e) => {
-                    let Work::Render(job) = e.into_inner() else {
-                        continue;
-                    };
-                    let done = run_job(job);
-                    if self.finish_view(state, done, at) {
-                        ok += 1;
-                    }
+            if let Some(done) = self.hand_out(job, &mut local, &mut pending, jobs_tx) {
+                if self.finish_view(state, done, at) {
+                    ok += 1;
                 }
             }
         }
@@ -522,6 +578,140 @@ impl ProcessCtx {
         });
     }
 
+    /// Hand a job out: kept for this thread (the first, in low-latency mode), sent to the
+    /// workers, or — if their channel is full, which cannot happen (it holds every job of a
+    /// frame and the wake-ups, and is empty between frames) — rendered here, its result
+    /// returned.
+    fn hand_out(
+        &self,
+        job: Job,
+        local: &mut Option<Job>,
+        pending: &mut usize,
+        jobs_tx: &Sender<Work>,
+    ) -> Option<Done> {
+        if self.low_latency && self.workers > 0 && local.is_none() {
+            *local = Some(job);
+            return None;
+        }
+        match jobs_tx.try_send(Work::Render(job)) {
+            Ok(()) => {
+                *pending += 1;
+                None
+            }
+            Err(e) => match e.into_inner() {
+                Work::Render(job) => Some(run_job(job)),
+                Work::Awake(_) => None,
+            },
+        }
+    }
+
+    /// Where band `band` of view `i` renders this frame. The view's first band of the
+    /// frame takes its slot (stamped, held until every band is in) and makes sure every
+    /// band has its buffer (allocated on the first frame, then reused); `None` if the view
+    /// failed this frame (reported) or the band is not in the set.
+    fn band_target(
+        &self,
+        state: &mut State,
+        i: usize,
+        band: usize,
+        frame: &Frame,
+    ) -> Option<Target> {
+        let set = state.set.clone();
+        let view = set.views().get(i)?;
+        let kind = set.layout().kind;
+        let b = state.banded.get_mut(i)?;
+        if !b.taken {
+            b.taken = true;
+            let (w, h) = view.size();
+            let slot = state.rings.get_mut(i)?.take(|| {
+                Image::new(w, h, kind).map(|image| ViewFrame {
+                    sequence: 0,
+                    timestamp_ns: 0,
+                    arrival_unix_ns: 0,
+                    latency_ns: 0,
+                    published_unix_ns: 0,
+                    view: view.name_arc().clone(),
+                    spec: view.spec().clone(),
+                    image,
+                })
+            });
+            let mut slot = match slot {
+                Ok(s) => s,
+                Err(e) => {
+                    self.view_failed(state, view.name(), &chain(&e));
+                    return None;
+                }
+            };
+            if let Some(vf) = Arc::get_mut(&mut slot) {
+                stamp(vf, frame);
+            }
+            let b = state.banded.get_mut(i)?;
+            for (buf, part) in b.bufs.iter_mut().zip(view.bands()) {
+                if buf.is_none() {
+                    match Image::new(w, part.rows, kind) {
+                        Ok(img) => *buf = Some(img),
+                        Err(e) => {
+                            if let Some(ring) = state.rings.get_mut(i) {
+                                ring.put(slot);
+                            }
+                            self.view_failed(state, view.name(), &chain(&e));
+                            return None;
+                        }
+                    }
+                }
+            }
+            b.slot = Some(slot);
+            b.left = view.bands().len();
+        }
+        let b = state.banded.get_mut(i)?;
+        b.slot.as_ref()?;
+        let buf = b.bufs.get_mut(band)?.take()?;
+        Some(Target::Band { band, buf })
+    }
+
+    /// A band of view `index` is in: copied into the view's slot (or its failure kept),
+    /// its buffer back in place. The view's slot and result once it was the last band.
+    fn band_done(
+        &self,
+        state: &mut State,
+        index: usize,
+        band: usize,
+        buf: Image,
+        result: Result<(), JobError>,
+    ) -> Option<(Arc<ViewFrame>, Result<(), JobError>)> {
+        let set = state.set.clone();
+        let b = state.banded.get_mut(index)?;
+        let part = set.views().get(index).and_then(|v| v.bands().get(band));
+        match (result, part, b.slot.as_mut().and_then(Arc::get_mut)) {
+            (Ok(()), Some(part), Some(vf)) => {
+                let src = buf.as_ref().data();
+                let start = part.first * src.len() / part.rows.max(1);
+                let mut dst = vf.image.as_mut();
+                match dst.data().get_mut(start..start + src.len()) {
+                    Some(d) => d.copy_from_slice(src),
+                    None => {
+                        b.failure.get_or_insert(JobError::Shared);
+                    }
+                }
+            }
+            (Ok(()), _, _) => {
+                b.failure.get_or_insert(JobError::Shared);
+            }
+            (Err(e), _, _) => {
+                b.failure.get_or_insert(e);
+            }
+        }
+        if let Some(place) = b.bufs.get_mut(band) {
+            *place = Some(buf);
+        }
+        b.left = b.left.saturating_sub(1);
+        if b.left > 0 {
+            return None;
+        }
+        let slot = b.slot.take()?;
+        Some((slot, b.failure.take().map_or(Ok(()), Err)))
+    }
+
     /// A worker's result: it is rendering, so in low-latency mode poll for it (a few ms at
     /// most) rather than block; `None` when every worker is gone.
     fn wait_done(&self, done_rx: &Receiver<Done>) -> Option<Done> {
@@ -543,9 +733,16 @@ impl ProcessCtx {
     fn finish_view(&self, state: &mut State, done: Done, at: std::time::Instant) -> bool {
         let Done {
             index,
-            mut slot,
+            target,
             result,
         } = done;
+        let (mut slot, result) = match target {
+            Target::View(slot) => (slot, result),
+            Target::Band { band, buf } => match self.band_done(state, index, band, buf, result) {
+                Some(whole) => whole,
+                None => return false,
+            },
+        };
         let ok = match result {
             Ok(()) => {
                 if let Some(vf) = Arc::get_mut(&mut slot) {
@@ -693,6 +890,7 @@ mod tests {
             decoded: Arc::new(Vec::new()),
             last_failure: None,
             attention: None,
+            banded: banded_for(&set),
         };
         // An input the plan was not built for: the kernel refuses it.
         let short = Input::Decoded(Arc::new(vec![0u8; 100]));
@@ -711,7 +909,7 @@ mod tests {
             set: set.clone(),
             index: 0,
             src: short.clone(),
-            slot,
+            target: Target::View(slot),
         };
         let done = run_job(job(slot));
         assert!(matches!(done.result, Err(JobError::Remap(_))));

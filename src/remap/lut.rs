@@ -94,6 +94,31 @@ impl Lut {
         (!p[0].is_nan()).then_some(p)
     }
 
+    /// Rows `first .. first + count` of the table as a table of their own (same input
+    /// size): what the plan of one band of the output is built from. A point kernel's
+    /// plan of the band renders exactly those rows of the whole plan's output (each
+    /// output pixel depends on its own entry only). `None` if the band is empty or not
+    /// inside the table.
+    pub fn rows(&self, first: usize, count: usize) -> Option<Result<Lut, RemapError>> {
+        let end = first.checked_add(count)?;
+        if count == 0 || end > self.out_height {
+            return None;
+        }
+        let part = self.map.get(first * self.out_width..end * self.out_width)?;
+        let mut map = match super::try_with_capacity("LUT band", part.len()) {
+            Ok(v) => v,
+            Err(e) => return Some(Err(e)),
+        };
+        map.extend_from_slice(part);
+        Some(Ok(Lut {
+            out_width: self.out_width,
+            out_height: count,
+            in_width: self.in_width,
+            in_height: self.in_height,
+            map,
+        }))
+    }
+
     /// The positions in row-major order (NaN = outside).
     pub fn positions(&self) -> &[[f64; 2]] {
         &self.map

@@ -2,6 +2,14 @@
 //! bytes, sequence numbers, driver timestamps, arrival times), paced in real time, at a
 //! fixed rate, or as fast as possible, optionally looping.
 //!
+//! Paced, a frame is read (and decompressed) half a frame interval after the last one was
+//! delivered, not right after it, and then held until it is due: as with a camera, whose
+//! frame is in memory when the driver wakes the capture thread, the moment a frame is
+//! delivered costs the capture thread no more than the hand-off. (Read right after the
+//! last delivery, the 1280×960 recording's decompression, ~1–2 ms, ran on the core the
+//! pipeline's view worker needed for that frame: `fovea bench pipeline` saw the worker start
+//! its first view 1.5 ms after the frame.)
+//!
 //! When looping, every pass after the first shifts sequence numbers and driver timestamps
 //! forward by the length of the recording, so downstream sees one continuous stream rather
 //! than time running backwards; the first pass is untouched.
@@ -56,6 +64,10 @@ pub struct ReplaySource {
     pass: Pass,
     /// A timestamp jump was logged (once per source).
     warned_jump: bool,
+    /// When the last frame was due, and the interval before it (paced replays): the next
+    /// frame is read half that interval after it.
+    last_due: Option<Instant>,
+    last_interval: Option<Duration>,
 }
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -124,6 +136,8 @@ impl ReplaySource {
             held: None,
             pass: Pass::default(),
             warned_jump: false,
+            last_due: None,
+            last_interval: None,
         })
     }
 
@@ -245,6 +259,8 @@ impl FrameSource for ReplaySource {
     fn stop(&mut self) -> Result<(), SourceError> {
         // Pacing restarts from the next frame.
         self.origin = None;
+        self.last_due = None;
+        self.last_interval = None;
         Ok(())
     }
 
@@ -252,6 +268,26 @@ impl FrameSource for ReplaySource {
         let (frame, due) = match self.held.take() {
             Some(held) => (held.0, Some(held.1)),
             None => {
+                // Paced: read half an interval after the last delivery (module docs).
+                if let Some(read_at) = self
+                    .last_due
+                    .zip(self.last_interval)
+                    .and_then(|(due, interval)| due.checked_add(interval / 2))
+                {
+                    let now = Instant::now();
+                    if read_at > now {
+                        let wait = read_at - now;
+                        if wait > timeout {
+                            std::thread::sleep(timeout);
+                            self.stats.timeouts += 1;
+                            return Err(SourceError::Timeout {
+                                source_name: self.name(),
+                                waited: timeout,
+                            });
+                        }
+                        std::thread::sleep(wait);
+                    }
+                }
                 let Some(frame) = self.read_next(pool)? else {
                     if let Some(end) = self.reader.end() {
                         if *end != ReadEnd::Complete {
@@ -281,6 +317,12 @@ impl FrameSource for ReplaySource {
                 }
                 std::thread::sleep(wait);
             }
+        }
+        if let Some(due) = due {
+            self.last_interval = self
+                .last_due
+                .map(|last| due.saturating_duration_since(last));
+            self.last_due = Some(due);
         }
         self.seq.observe_u64(frame.sequence);
         self.stats.dropped = self.seq.dropped();

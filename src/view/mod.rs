@@ -524,7 +524,7 @@ impl<'a> View<'a> {
         .map_err(|source| self.remap_err(source))
     }
 
-    fn remap_err(&self, source: RemapError) -> ViewError {
+    pub(crate) fn remap_err(&self, source: RemapError) -> ViewError {
         ViewError::Remap {
             view: self.name.clone(),
             source,
