@@ -2,13 +2,14 @@
 //! bytes, sequence numbers, driver timestamps, arrival times), paced in real time, at a
 //! fixed rate, or as fast as possible, optionally looping.
 //!
-//! Paced, a frame is read (and decompressed) half a frame interval after the last one was
-//! delivered, not right after it, and then held until it is due: as with a camera, whose
-//! frame is in memory when the driver wakes the capture thread, the moment a frame is
-//! delivered costs the capture thread no more than the hand-off. (Read right after the
-//! last delivery, the 1280×960 recording's decompression, ~1–2 ms, ran on the core the
-//! pipeline's view worker needed for that frame: `fovea bench pipeline` saw the worker start
-//! its first view 1.5 ms after the frame.)
+//! Paced, a frame is read (and decompressed) shortly before it is due — twice the last
+//! read's time plus 1 ms ahead, but never earlier than half an interval after the last
+//! delivery — and then held until it is due: as with a camera, whose frame is in memory
+//! when the driver wakes the capture thread, the moment a frame is delivered costs the
+//! capture thread no more than the hand-off, and the frame is still in the caches. (Read
+//! right after the last delivery, the 1280×960 recording's decompression, ~1–2 ms, ran on
+//! the core the pipeline's view worker needed for that frame: `fovea bench pipeline` saw
+//! the worker start its first view 1.5 ms after the frame.)
 //!
 //! When looping, every pass after the first shifts sequence numbers and driver timestamps
 //! forward by the length of the recording, so downstream sees one continuous stream rather
@@ -64,10 +65,12 @@ pub struct ReplaySource {
     pass: Pass,
     /// A timestamp jump was logged (once per source).
     warned_jump: bool,
-    /// When the last frame was due, and the interval before it (paced replays): the next
-    /// frame is read half that interval after it.
+    /// When the last frame was due, and the interval before it (paced replays): when to
+    /// read the next frame (module docs).
     last_due: Option<Instant>,
     last_interval: Option<Duration>,
+    /// How long the last read took.
+    read_cost: Duration,
 }
 
 #[derive(Debug, Default, Clone, Copy)]
@@ -138,6 +141,7 @@ impl ReplaySource {
             warned_jump: false,
             last_due: None,
             last_interval: None,
+            read_cost: Duration::ZERO,
         })
     }
 
@@ -268,11 +272,14 @@ impl FrameSource for ReplaySource {
         let (frame, due) = match self.held.take() {
             Some(held) => (held.0, Some(held.1)),
             None => {
-                // Paced: read half an interval after the last delivery (module docs).
-                if let Some(read_at) = self
-                    .last_due
-                    .zip(self.last_interval)
-                    .and_then(|(due, interval)| due.checked_add(interval / 2))
+                // Paced: read shortly before the frame is due (module docs).
+                let ahead = self.read_cost.saturating_mul(2) + Duration::from_millis(1);
+                if let Some(read_at) =
+                    self.last_due
+                        .zip(self.last_interval)
+                        .and_then(|(due, interval)| {
+                            due.checked_add(interval.saturating_sub(ahead).max(interval / 2))
+                        })
                 {
                     let now = Instant::now();
                     if read_at > now {
@@ -288,7 +295,10 @@ impl FrameSource for ReplaySource {
                         std::thread::sleep(wait);
                     }
                 }
-                let Some(frame) = self.read_next(pool)? else {
+                let reading = Instant::now();
+                let read = self.read_next(pool)?;
+                self.read_cost = reading.elapsed();
+                let Some(frame) = read else {
                     if let Some(end) = self.reader.end() {
                         if *end != ReadEnd::Complete {
                             tracing::warn!("{}: recording ends early: {end}", self.path.display());
