@@ -21,7 +21,7 @@ use super::publisher::{lock, Publisher};
 use super::ring::ArcRing;
 use super::sink::chain;
 use super::stats::{Counters, LatencyParts};
-use super::viewset::{ViewSet, ViewsChange};
+use super::viewset::{BuiltView, ViewSet, ViewsChange};
 use super::{Captured, Status, ViewFrame};
 use crate::attention::Attention;
 use crate::frame::decode::{as_packed, Decoder};
@@ -482,29 +482,9 @@ impl ProcessCtx {
                 }
                 continue;
             }
-            let slot = state.rings[i].take(|| {
-                let (w, h) = view.size();
-                Image::new(w, h, layout.kind).map(|image| ViewFrame {
-                    sequence: 0,
-                    timestamp_ns: 0,
-                    arrival_unix_ns: 0,
-                    latency_ns: 0,
-                    published_unix_ns: 0,
-                    view: view.name_arc().clone(),
-                    spec: view.spec().clone(),
-                    image,
-                })
-            });
-            let mut slot = match slot {
-                Ok(s) => s,
-                Err(e) => {
-                    self.view_failed(state, view.name(), &chain(&e));
-                    continue;
-                }
+            let Some(slot) = self.view_slot(state, i, view, &frame) else {
+                continue;
             };
-            if let Some(vf) = Arc::get_mut(&mut slot) {
-                stamp(vf, &frame);
-            }
             let job = Job {
                 set: set.clone(),
                 index: i,
@@ -578,6 +558,43 @@ impl ProcessCtx {
         });
     }
 
+    /// View `i`'s output for this frame from its ring (allocated while the ring grows),
+    /// stamped with the frame's sequence and times; `None` if it cannot be allocated (the
+    /// view is reported failed).
+    fn view_slot(
+        &self,
+        state: &mut State,
+        i: usize,
+        view: &BuiltView,
+        frame: &Frame,
+    ) -> Option<Arc<ViewFrame>> {
+        let kind = state.set.layout().kind;
+        let (w, h) = view.size();
+        let slot = state.rings.get_mut(i)?.take(|| {
+            Image::new(w, h, kind).map(|image| ViewFrame {
+                sequence: 0,
+                timestamp_ns: 0,
+                arrival_unix_ns: 0,
+                latency_ns: 0,
+                published_unix_ns: 0,
+                view: view.name_arc().clone(),
+                spec: view.spec().clone(),
+                image,
+            })
+        });
+        let mut slot = match slot {
+            Ok(s) => s,
+            Err(e) => {
+                self.view_failed(state, view.name(), &chain(&e));
+                return None;
+            }
+        };
+        if let Some(vf) = Arc::get_mut(&mut slot) {
+            stamp(vf, frame);
+        }
+        Some(slot)
+    }
+
     /// Hand a job out: kept for this thread (the first, in low-latency mode), sent to the
     /// workers, or — if their channel is full, which cannot happen (it holds every job of a
     /// frame and the wake-ups, and is empty between frames) — rendered here, its result
@@ -622,29 +639,8 @@ impl ProcessCtx {
         let b = state.banded.get_mut(i)?;
         if !b.taken {
             b.taken = true;
-            let (w, h) = view.size();
-            let slot = state.rings.get_mut(i)?.take(|| {
-                Image::new(w, h, kind).map(|image| ViewFrame {
-                    sequence: 0,
-                    timestamp_ns: 0,
-                    arrival_unix_ns: 0,
-                    latency_ns: 0,
-                    published_unix_ns: 0,
-                    view: view.name_arc().clone(),
-                    spec: view.spec().clone(),
-                    image,
-                })
-            });
-            let mut slot = match slot {
-                Ok(s) => s,
-                Err(e) => {
-                    self.view_failed(state, view.name(), &chain(&e));
-                    return None;
-                }
-            };
-            if let Some(vf) = Arc::get_mut(&mut slot) {
-                stamp(vf, frame);
-            }
+            let w = view.size().0;
+            let slot = self.view_slot(state, i, view, frame)?;
             let b = state.banded.get_mut(i)?;
             for (buf, part) in b.bufs.iter_mut().zip(view.bands()) {
                 if buf.is_none() {
