@@ -5,5 +5,8 @@ use std::process::ExitCode;
 mod cli;
 
 fn main() -> ExitCode {
+    // Before anything else: this process may be a libcamera camera's worker (started by a
+    // `libcamera:` source in another fovea process); then it serves that and exits.
+    fovea::source::libcamera::run_worker_if_requested();
     cli::main()
 }

@@ -34,18 +34,20 @@
 #[cfg(feature = "libcamera")]
 mod device;
 #[cfg(feature = "libcamera")]
-pub use device::{list_cameras, LibcameraSource};
+pub use device::list_cameras;
+pub mod wire;
+pub mod worker;
 
 use super::v4l2::AppliedControl;
 use super::SourceError;
 use crate::frame::FourCc;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt;
 
 /// A camera by libcamera id (`platform/vimc.0 Sensor B`, `/base/soc/i2c0mux/i2c@1/imx219@10`)
 /// or by index in libcamera's list (`0`). Ids are stable across reboots; indices are not.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum CameraRef {
     /// Position in libcamera's camera list.
     Index(u32),
@@ -295,7 +297,7 @@ pub fn fmt_num(v: f64) -> String {
 }
 
 /// libcamera's verdict on a configuration (`CameraConfiguration::validate`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ConfigStatus {
     /// Taken as asked.
     Valid,
@@ -306,7 +308,7 @@ pub enum ConfigStatus {
 }
 
 /// What a libcamera camera was configured to, and how that differs from the request.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Negotiated {
     /// libcamera's verdict.
     pub status: ConfigStatus,
@@ -347,6 +349,229 @@ pub fn select_camera(camera: &CameraRef, ids: &[String]) -> Result<usize, Source
         CameraRef::Id(id) => ids.iter().position(|x| x == id),
     };
     found.ok_or_else(|| no_camera_error(camera, ids))
+}
+
+/// A libcamera camera as a [`FrameSource`] (feature `libcamera`): in a worker process
+/// ([`LibcameraSource::open`], what `libcamera:<id>` sources use) or in this one
+/// ([`LibcameraSource::open_in_process`]). See the [module docs](self).
+#[cfg(feature = "libcamera")]
+pub struct LibcameraSource {
+    inner: Inner,
+}
+
+#[cfg(feature = "libcamera")]
+enum Inner {
+    Worker(worker::WorkerSource),
+    InProcess(device::InProcessSource),
+}
+
+#[cfg(feature = "libcamera")]
+impl std::fmt::Debug for LibcameraSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match &self.inner {
+            Inner::Worker(w) => w.fmt(f),
+            Inner::InProcess(p) => p.fmt(f),
+        }
+    }
+}
+
+#[cfg(feature = "libcamera")]
+impl LibcameraSource {
+    /// Open `camera` for `cfg` (checked first) in a new worker process: the program
+    /// `$FOVEA_LIBCAMERA_WORKER` names, else the current executable, which must call
+    /// [`run_worker_if_requested`] first thing in `main` (the `fovea` binary does). A camera
+    /// unplugged, or libcamera aborting, then costs that worker, never this process, and
+    /// the source reopens in a fresh worker. Streaming starts on [`FrameSource::start`] or
+    /// the first `next_frame`.
+    pub fn open(
+        camera: &CameraRef,
+        cfg: &super::CaptureConfig,
+    ) -> Result<LibcameraSource, SourceError> {
+        Ok(LibcameraSource {
+            inner: Inner::Worker(worker::WorkerSource::open(camera, cfg)?),
+        })
+    }
+
+    /// Open `camera` in this process (what the worker runs). libcamera 0.3 aborts a
+    /// process that stops a camera whose device has gone, so such a camera is left running
+    /// and this process cannot open it again (it says so): prefer [`LibcameraSource::open`].
+    pub fn open_in_process(
+        camera: &CameraRef,
+        cfg: &super::CaptureConfig,
+    ) -> Result<LibcameraSource, SourceError> {
+        Ok(LibcameraSource {
+            inner: Inner::InProcess(device::InProcessSource::open(camera, cfg)?),
+        })
+    }
+
+    /// libcamera's verdict on the configuration, its adjustments and the controls set.
+    pub fn negotiated(&self) -> &Negotiated {
+        match &self.inner {
+            Inner::Worker(w) => w.negotiated(),
+            Inner::InProcess(p) => p.negotiated(),
+        }
+    }
+
+    /// The worker's process id (`None` in process).
+    pub fn worker_pid(&self) -> Option<u32> {
+        match &self.inner {
+            Inner::Worker(w) => w.pid(),
+            Inner::InProcess(_) => None,
+        }
+    }
+
+    fn source(&mut self) -> &mut dyn super::FrameSource {
+        match &mut self.inner {
+            Inner::Worker(w) => w,
+            Inner::InProcess(p) => p,
+        }
+    }
+}
+
+#[cfg(feature = "libcamera")]
+impl super::FrameSource for LibcameraSource {
+    fn stream(&self) -> &super::StreamInfo {
+        match &self.inner {
+            Inner::Worker(w) => w.stream(),
+            Inner::InProcess(p) => p.stream(),
+        }
+    }
+
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.source().start()
+    }
+
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.source().stop()
+    }
+
+    fn next_frame(
+        &mut self,
+        pool: &crate::frame::FramePool,
+        timeout: std::time::Duration,
+    ) -> Result<crate::frame::Frame, SourceError> {
+        self.source().next_frame(pool, timeout)
+    }
+
+    fn stats(&self) -> super::SourceStats {
+        match &self.inner {
+            Inner::Worker(w) => w.stats(),
+            Inner::InProcess(p) => p.stats(),
+        }
+    }
+}
+
+/// Run as a libcamera worker if this process was started as one, and then exit; return at
+/// once otherwise. Call it first thing in `main` of any program that opens libcamera
+/// sources with [`LibcameraSource::open`] (or `source::open` on a `libcamera:` spec), before
+/// parsing arguments or starting threads: that program is re-executed with the argument
+/// [`worker::WORKER_ARG`] to run each camera. (Or set `FOVEA_LIBCAMERA_WORKER` to the
+/// `fovea` binary, which calls it.)
+///
+/// The worker speaks [`wire`] on its stdin and stdout, logs warnings to stderr, and exits
+/// with `_exit` (no destructors: libcamera 0.3 aborts when a camera whose device has gone
+/// is stopped, so after reporting that it ends without stopping it; the kernel releases
+/// the device). Without the `libcamera` feature it answers every open with
+/// [`SourceError::Unsupported`].
+pub fn run_worker_if_requested() {
+    let args: Vec<std::ffi::OsString> = std::env::args_os().take(2).collect();
+    if !worker::is_worker(&args) {
+        return;
+    }
+    let code = run_worker();
+    // SAFETY: `_exit` ends the process at once, without destructors or atexit handlers
+    // (libcamera's static destructors must not run against a camera left running); every
+    // reply has been written (the protocol's writes are unbuffered).
+    unsafe { libc::_exit(code) }
+}
+
+fn run_worker() -> i32 {
+    use std::os::fd::AsFd;
+    let _ = tracing::subscriber::set_global_default(WorkerLog {
+        pid: std::process::id(),
+    });
+    // Unbuffered handles on the same descriptors (std's stdout is line-buffered).
+    let (input, output) = match (
+        std::io::stdin().as_fd().try_clone_to_owned(),
+        std::io::stdout().as_fd().try_clone_to_owned(),
+    ) {
+        (Ok(i), Ok(o)) => (std::fs::File::from(i), std::fs::File::from(o)),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("fovea libcamera worker: cannot use stdin/stdout: {e}");
+            return 70;
+        }
+    };
+    let (mut input, mut output) = (input, output);
+    match worker::serve(&mut input, &mut output, &mut open_here) {
+        worker::Served::Finished => 0,
+        worker::Served::DeviceGone(src) => {
+            // Never stopped nor dropped (see above); `_exit` follows.
+            std::mem::forget(src);
+            0
+        }
+    }
+}
+
+#[cfg(feature = "libcamera")]
+fn open_here(
+    camera: &CameraRef,
+    cfg: &super::CaptureConfig,
+) -> Result<(Box<dyn super::FrameSource>, Negotiated), SourceError> {
+    let src = device::InProcessSource::open(camera, cfg)?;
+    let negotiated = src.negotiated().clone();
+    Ok((Box::new(src), negotiated))
+}
+
+#[cfg(not(feature = "libcamera"))]
+fn open_here(
+    camera: &CameraRef,
+    _cfg: &super::CaptureConfig,
+) -> Result<(Box<dyn super::FrameSource>, Negotiated), SourceError> {
+    Err(SourceError::Unsupported(format!(
+        "{}: this libcamera worker was built without the `libcamera` feature",
+        device_name(camera)
+    )))
+}
+
+/// The worker's log: warnings and errors to stderr, one line each, naming the worker.
+struct WorkerLog {
+    pid: u32,
+}
+
+struct LogLine(String);
+
+impl tracing::field::Visit for LogLine {
+    fn record_debug(&mut self, field: &tracing::field::Field, value: &dyn fmt::Debug) {
+        use std::fmt::Write;
+        if field.name() == "message" {
+            let _ = write!(self.0, "{value:?}");
+        } else {
+            let _ = write!(self.0, " {}={value:?}", field.name());
+        }
+    }
+}
+
+impl tracing::Subscriber for WorkerLog {
+    fn enabled(&self, meta: &tracing::Metadata<'_>) -> bool {
+        *meta.level() <= tracing::Level::WARN
+    }
+    fn new_span(&self, _: &tracing::span::Attributes<'_>) -> tracing::span::Id {
+        tracing::span::Id::from_u64(1)
+    }
+    fn record(&self, _: &tracing::span::Id, _: &tracing::span::Record<'_>) {}
+    fn record_follows_from(&self, _: &tracing::span::Id, _: &tracing::span::Id) {}
+    fn event(&self, event: &tracing::Event<'_>) {
+        let mut line = LogLine(String::new());
+        event.record(&mut line);
+        eprintln!(
+            "{} fovea libcamera worker {}: {}",
+            event.metadata().level(),
+            self.pid,
+            line.0
+        );
+    }
+    fn enter(&self, _: &tracing::span::Id) {}
+    fn exit(&self, _: &tracing::span::Id) {}
 }
 
 #[cfg(test)]
@@ -504,7 +729,8 @@ mod tests {
     #[test]
     fn opening_a_camera_that_is_not_there_says_what_libcamera_lists() {
         let cam = CameraRef::Id("fovea-test: no such camera".into());
-        let e = LibcameraSource::open(&cam, &super::super::CaptureConfig::default()).unwrap_err();
+        let e = LibcameraSource::open_in_process(&cam, &super::super::CaptureConfig::default())
+            .unwrap_err();
         let text = e.to_string();
         assert!(matches!(e, SourceError::Disconnected { .. }), "{text}");
         assert!(

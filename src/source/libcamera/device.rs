@@ -1,6 +1,8 @@
 //! The libcamera camera itself (feature `libcamera`): one service thread per process owns
 //! libcamera's `CameraManager` (libcamera aborts the process if a second one is created)
-//! and every acquired camera; [`LibcameraSource`]s talk to it over bounded channels.
+//! and every acquired camera; [`InProcessSource`]s talk to it over bounded channels.
+//! [`super::LibcameraSource::open`] runs one of these in a worker process (see
+//! [`super::worker`]); [`super::LibcameraSource::open_in_process`] uses it directly.
 //!
 //! Why a thread: the crate's `Camera` and `ActiveCamera` borrow the manager and are not
 //! `Send`, while a [`FrameSource`] moves between threads. On the service thread they live
@@ -1068,9 +1070,9 @@ impl BufferQueue for LcQueue {
     }
 }
 
-/// A libcamera camera as a [`FrameSource`] (see the [module docs](super) for what it
-/// guarantees).
-pub struct LibcameraSource {
+/// A libcamera camera in this process, as a [`FrameSource`] (see the [module docs](super)
+/// for what it guarantees). What a worker process runs.
+pub struct InProcessSource {
     queue: LcQueue,
     info: StreamInfo,
     cfg: CaptureConfig,
@@ -1081,19 +1083,19 @@ pub struct LibcameraSource {
     devices: Vec<u64>,
 }
 
-impl std::fmt::Debug for LibcameraSource {
+impl std::fmt::Debug for InProcessSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LibcameraSource")
+        f.debug_struct("InProcessSource")
             .field("stream", &self.info)
             .field("streaming", &self.streaming)
             .finish()
     }
 }
 
-impl LibcameraSource {
+impl InProcessSource {
     /// Open `camera` and configure it for `cfg` (checked first); streaming starts on
     /// [`FrameSource::start`] or the first `next_frame`.
-    pub fn open(camera: &CameraRef, cfg: &CaptureConfig) -> Result<LibcameraSource, SourceError> {
+    pub fn open(camera: &CameraRef, cfg: &CaptureConfig) -> Result<InProcessSource, SourceError> {
         let device = device_name(camera);
         cfg.validate(&device)?;
         let service = service()?;
@@ -1114,7 +1116,7 @@ impl LibcameraSource {
             .and_then(|r| r.buffer::<Buf>(&opened.stream))
             .is_some_and(|b| b.data().len() > 1);
         let frame_len = opened.info.format.frame_len().unwrap_or(0);
-        Ok(LibcameraSource {
+        Ok(InProcessSource {
             queue: LcQueue {
                 service,
                 slot: opened.slot,
@@ -1141,7 +1143,7 @@ impl LibcameraSource {
     }
 }
 
-impl FrameSource for LibcameraSource {
+impl FrameSource for InProcessSource {
     fn stream(&self) -> &StreamInfo {
         &self.info
     }
@@ -1215,7 +1217,7 @@ impl FrameSource for LibcameraSource {
     }
 }
 
-impl Drop for LibcameraSource {
+impl Drop for InProcessSource {
     fn drop(&mut self) {
         if let Err(e) = self.stop() {
             tracing::debug!(
