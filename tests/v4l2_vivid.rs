@@ -117,6 +117,7 @@ const LIBCAMERA_CHECKS: &[&str] = &[
     "guest_libcamera_record_and_daemon_config",
     "guest_libcamera_calibrate_from_the_camera",
     "guest_libcamera_unplug_is_disconnected_and_replug_reopens",
+    "guest_libcamera_run_survives_unplug",
     "guest_libcamera_daemon_publishes_and_records",
 ];
 
@@ -135,6 +136,34 @@ fn guest_check_list_is_complete() {
         .map(|c| c.trim_start_matches("guest_").to_string())
         .collect();
     assert_eq!(found, listed);
+}
+
+/// On the host: the `fovea` binary serves as a libcamera worker (the hook first thing in
+/// its `main`): a camera that is not there is `Disconnected`, naming what libcamera lists,
+/// with the feature, and `Unsupported` without; either way the worker is reaped.
+#[test]
+fn the_fovea_binary_serves_as_a_libcamera_worker() {
+    use fovea::source::libcamera::worker::{Link, WorkerSource};
+    use fovea::source::libcamera::CameraRef;
+    let link = Link::spawn(Path::new(env!("CARGO_BIN_EXE_fovea"))).expect("starting fovea");
+    let camera = CameraRef::Id("fovea-test: no such camera".into());
+    let e = WorkerSource::connect(link, &camera, &CaptureConfig::default())
+        .expect_err("opened a camera that is not there");
+    let text = fovea::error::Chain(&e).to_string();
+    if cfg!(feature = "libcamera") {
+        assert!(matches!(e, SourceError::Disconnected { .. }), "{text}");
+        assert!(
+            text.starts_with("libcamera:fovea-test: no such camera: disconnected: "),
+            "{text}"
+        );
+        assert!(text.contains("libcamera lists"), "{text}");
+    } else {
+        assert!(matches!(e, SourceError::Unsupported(_)), "{text}");
+        assert!(
+            text.contains("built without the `libcamera` feature"),
+            "{text}"
+        );
+    }
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1278,8 +1307,17 @@ mod lc {
     use super::*;
     use fovea::source::libcamera::{list_cameras, CameraRef, ConfigStatus, LibcameraSource};
 
-    /// vimc's libcamera camera (`platform/vimc.0 Sensor B`), as libcamera lists it.
+    /// Cameras run in worker processes: this test binary is the current executable and
+    /// does not serve as one, so the `fovea` binary does (`FOVEA_LIBCAMERA_WORKER`).
+    pub fn use_fovea_as_worker() {
+        // The guest runs one check at a time, each with one thread (--test-threads=1).
+        std::env::set_var("FOVEA_LIBCAMERA_WORKER", fovea_bin());
+    }
+
+    /// vimc's libcamera camera (`platform/vimc.0 Sensor B`), as libcamera lists it (in this
+    /// process: listing streams nothing).
     pub fn vimc_id() -> String {
+        use_fovea_as_worker();
         let cams = list_cameras().unwrap_or_else(|e| panic!("listing libcamera cameras: {e}"));
         cams.iter()
             .map(|c| c.id.clone())
@@ -1301,10 +1339,13 @@ mod lc {
         }
     }
 
+    /// Open vimc's camera (in a worker process).
     pub fn open(cfg: &CaptureConfig) -> LibcameraSource {
         let id = vimc_id();
-        LibcameraSource::open(&CameraRef::Id(id.clone()), cfg)
-            .unwrap_or_else(|e| panic!("opening libcamera:{id}: {}", fovea::error::Chain(&e)))
+        let src = LibcameraSource::open(&CameraRef::Id(id.clone()), cfg)
+            .unwrap_or_else(|e| panic!("opening libcamera:{id}: {}", fovea::error::Chain(&e)));
+        assert!(src.worker_pid().is_some(), "not in a worker: {src:?}");
+        src
     }
 
     /// `n` frames (at most 60 s: vimc under TCG is slow), each with CLOCK_MONOTONIC read
@@ -1794,11 +1835,11 @@ fn replug(driver: &Path, dev: &str) {
 
 /// Unplugging the camera without a udev daemon (containers, minimal images): vimc's
 /// platform device is unbound while the source streams. The source reports `Disconnected`
-/// at its next timeout (its device nodes are gone), and stopping and dropping it neither
-/// hang nor abort the process (libcamera 0.3 aborts in `Camera::stop` on a camera whose
-/// device vanished without a udev event: the source leaves such a camera running). This
-/// process cannot open that camera again (it says why); once the device is bound again, a
-/// new process captures from it.
+/// at its next timeout (its device nodes are gone); its worker process ends without
+/// stopping the camera (libcamera 0.3 aborts in `Camera::stop` on a camera whose device
+/// vanished without a udev event) and is reaped; this process goes on. While the camera is
+/// away, opening it is `Disconnected` (a pipeline retries); once the device is bound again,
+/// the same process opens it again (a fresh worker, a fresh CameraManager) and captures.
 #[cfg(feature = "libcamera")]
 #[test]
 #[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
@@ -1808,27 +1849,53 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
     let mut cfg = lc::cfg(160, 120, &[]);
     cfg.disconnect_after_ms = 20_000;
     let mut src = lc::open(&cfg);
+    let pid = src.worker_pid().unwrap();
     src.start().unwrap();
     assert_eq!(lc::capture(&mut src, 1).len(), 1);
     unplug(&mut src, &driver, &dev);
-    let stopped = src.stop();
-    eprintln!("stop: {stopped:?}");
-    drop(src);
-    replug(&driver, &dev);
-    // This process: refused, with the reason.
-    let again = LibcameraSource::open(&CameraRef::Id(id.clone()), &cfg).map(|_| ());
-    let e = again.expect_err("reopened a camera libcamera still holds");
-    let text = fovea::error::Chain(&e).to_string();
+    // The worker has gone and was reaped (not even a zombie is left).
     assert!(
-        matches!(e, SourceError::Disconnected { .. }) && text.contains("restart the process"),
-        "{text}"
+        !Path::new(&format!("/proc/{pid}")).exists(),
+        "worker {pid} is still there"
     );
-    // A new process: captures again.
-    let capture = "/tmp/vimc-replug.ron";
-    std::fs::write(capture, "CaptureConfig(disconnect_after_ms: 30000)\n").unwrap();
-    let spec = format!("libcamera:{id}");
-    run_fovea(&[
-        "record",
+    let stopped = src.stop();
+    assert!(stopped.is_ok(), "{stopped:?}");
+    let pool = FramePool::new(2);
+    let later = src.next_frame(&pool, Duration::from_millis(100));
+    assert!(
+        matches!(later, Err(SourceError::Disconnected { .. })),
+        "{later:?}"
+    );
+    drop(src);
+    // Away: Disconnected, naming what libcamera lists.
+    match LibcameraSource::open(&CameraRef::Id(id.clone()), &cfg) {
+        Err(e @ SourceError::Disconnected { .. }) => eprintln!("while unplugged: {e}"),
+        Err(e) => panic!("while unplugged: expected Disconnected, got {e}"),
+        Ok(_) => panic!("opened an unplugged camera"),
+    }
+    replug(&driver, &dev);
+    // Back: this process opens it again and captures.
+    let mut again = lc::open(&cfg);
+    assert_ne!(again.worker_pid(), Some(pid));
+    let frames = lc::capture(&mut again, 2);
+    assert!(frames[1].0.sequence > frames[0].0.sequence);
+    assert_eq!(again.stats().frames, 2);
+}
+
+/// `fovea run --source libcamera:<id>` (the library pipeline with its reconnect policy)
+/// across an unplug and a replug: it reports the loss, retries (each open a fresh worker),
+/// reconnects once vimc is bound again and delivers the frames asked for, exit 0.
+#[cfg(feature = "libcamera")]
+#[test]
+#[ignore = "inside the vivid VM only (tests/vm/run.sh)"]
+fn guest_libcamera_run_survives_unplug() {
+    let (driver, dev) = vimc_platform();
+    let spec = format!("libcamera:{}", lc::vimc_id());
+    let capture = "/tmp/vimc-run-unplug.ron";
+    std::fs::write(capture, "CaptureConfig(disconnect_after_ms: 20000)\n").unwrap();
+    let frames = 6;
+    let mut run = RunChild::spawn_args(&[
+        "run",
         "--source",
         &spec,
         "--config",
@@ -1838,14 +1905,32 @@ fn guest_libcamera_unplug_is_disconnected_and_replug_reopens() {
         "--height",
         "120",
         "--frames",
-        "1",
-        "-o",
-        "/tmp/vimc-replug.mcap",
+        &frames.to_string(),
+        "--json",
     ]);
-    let mut replay =
-        ReplaySource::open(Path::new("/tmp/vimc-replug.mcap"), ReplayOptions::default()).unwrap();
-    let pool = FramePool::new(2);
-    assert!(replay.next_frame(&pool, Duration::from_secs(5)).is_ok());
+    let t = Instant::now();
+    let before = loop {
+        let n = run.frames_out_now();
+        if n >= 1 {
+            break n;
+        }
+        assert!(t.elapsed() < Duration::from_secs(40), "no frame in 40 s");
+    };
+    assert!(before < frames, "all {frames} frames before the unplug");
+    std::fs::write(driver.join("unbind"), &dev).expect("unbinding vimc");
+    let lost = run.wait_for("source lost", Duration::from_secs(30));
+    assert!(lost.contains("device is gone"), "{lost}");
+    replug(&driver, &dev);
+    run.wait_for("reconnected", Duration::from_secs(40));
+    let stats = run.finish(Duration::from_secs(40));
+    eprintln!("stats: {stats}");
+    assert!(u(&stats, "disconnects") >= 1, "{stats}");
+    assert!(u(&stats, "reconnects") >= 1, "{stats}");
+    assert_eq!(u(&stats, "frames_in"), frames, "{stats}");
+    assert!(
+        u(&stats, "frames_out") > before,
+        "{stats}: frames_out {before} before"
+    );
 }
 
 /// `fovea daemon` with a libcamera camera, as on a robot with a CSI camera: frames flow
