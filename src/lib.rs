@@ -51,7 +51,10 @@
 //!
 //! A crate that embeds the driver depends on it without the command line:
 //! `fovea = { version = "0.1", default-features = false, features = ["v4l2"] }` (see the
-//! README's "Embedding the library" for every feature).
+//! README's "Embedding the library" for every feature). With feature `libcamera`, each
+//! libcamera camera runs in a worker process that is the program itself re-executed: call
+//! [`source::libcamera::run_worker_if_requested`] first thing in `main` (or set
+//! `FOVEA_LIBCAMERA_WORKER` to the `fovea` binary).
 //!
 //! # Modules
 //! From the bottom (pure maths, no I/O) up (threads, files, devices):

@@ -8,15 +8,41 @@
 //! formats and fovea's V4L2 codes ([`drm_to_v4l2`], [`v4l2_to_drm`]), the control table a
 //! camera reports ([`ControlInfo`]) and the checks a configured control passes against it
 //! ([`check_controls`]), and the message for a camera that is not there
-//! ([`no_camera_error`]). The camera itself is in `device` (feature `libcamera`):
+//! ([`no_camera_error`]), the worker process's protocol ([`wire`]) and the proxy that
+//! talks to it ([`worker`]). The camera itself is in `device` (feature `libcamera`):
 //! [`LibcameraSource`] and [`list_cameras`].
+//!
+//! # Each camera in a worker process
+//! [`LibcameraSource::open`] (what a `libcamera:<id>` source opens) runs the camera in a
+//! child process and is a proxy for it ([`worker`]): libcamera 0.3 aborts the whole process
+//! when a camera whose device has gone (vimc unbound; CSI and other platform pipeline
+//! handlers, which never hear of a removal) is stopped, and a camera id registered twice in
+//! one `CameraManager` is fatal too, so in one process an unplugged camera could never be
+//! used again. The worker reports the unplug as `Disconnected` and `_exit`s without
+//! stopping the camera; the pipeline's reconnect opens a fresh worker (a fresh
+//! `CameraManager`), which captures once the device is back. A libcamera abort or crash
+//! costs that camera's worker, never the program (its exit status is in the
+//! `Disconnected` reason). The worker is the program itself, re-executed with
+//! [`worker::WORKER_ARG`]:
+//!
+//! **A program that opens libcamera sources calls [`run_worker_if_requested`] first thing
+//! in `main`** (the `fovea` binary does), or sets `FOVEA_LIBCAMERA_WORKER` to a program that
+//! does (the `fovea` binary; needed when the current executable is a test harness).
+//! [`LibcameraSource::open_in_process`] keeps the camera in the calling process (the worker
+//! uses it).
+//!
+//! [`list_cameras`] (`fovea devices`) stays in process: it acquires and streams nothing, so
+//! it cannot reach the abort, and a worker would only add a process start to it.
 //!
 //! Guarantees (the same as the V4L2 source's, [`super::v4l2`]; the dequeue loop is the
 //! same code, [`super::v4l2::capture_next`]):
 //! - the format reported is the one libcamera configured, with its `Valid / Adjusted /
 //!   Invalid` verdict and every adjustment ([`Negotiated`]);
-//! - `next_frame` never waits longer than its timeout; every call to libcamera's thread
-//!   is bounded too;
+//! - `next_frame` never waits longer than its timeout (through a worker too: its reply is
+//!   awaited with `poll(2)` against the caller's deadline, and one that comes later is
+//!   taken by the next call); every call to libcamera's thread, and to the worker (open
+//!   30 s, start/stop/close 10 s), is bounded too: a worker that does not answer in time
+//!   is killed, reaped and the source `Disconnected`;
 //! - timestamps: libcamera's `FrameMetadata::timestamp`, which is the kernel buffer's
 //!   timestamp (`CLOCK_MONOTONIC` for V4L2 drivers, vimc and the CSI receivers alike): the
 //!   clock [`crate::frame::Frame`] documents. One that is not within 10 s of
@@ -24,9 +50,9 @@
 //! - sequence numbers are the buffer's (the sensor's frame counter); gaps are drops;
 //! - controls are checked by name against the camera's own ranges before streaming;
 //! - a camera that stops delivering for `disconnect_after_ms`, or a request libcamera
-//!   refuses with ENODEV, is [`SourceError::Disconnected`]: the pipeline drops the source
-//!   and reopens it from its spec (a fresh libcamera enumeration when it was the only
-//!   libcamera source);
+//!   refuses with ENODEV, or a camera whose device node has gone, is
+//!   [`SourceError::Disconnected`]: the pipeline drops the source and reopens it from its
+//!   spec (a fresh worker, so a fresh libcamera enumeration);
 //! - libcamera's completion callback only hands the finished request to a bounded channel
 //!   (capacity: the number of buffers, so it never fills); copying and re-queueing happen
 //!   in the caller's thread.

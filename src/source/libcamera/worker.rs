@@ -89,6 +89,12 @@ impl Inbound for std::os::unix::net::UnixStream {
     }
 }
 
+impl Inbound for io::PipeReader {
+    fn raw_fd(&self) -> RawFd {
+        self.as_fd().as_raw_fd()
+    }
+}
+
 /// Wait until `fd` is readable (or hung up) or `deadline` passes: `false` on the deadline.
 fn wait_readable(fd: RawFd, deadline: Instant) -> io::Result<bool> {
     loop {
@@ -277,10 +283,7 @@ impl Link {
             let _ = child.wait();
             return Err(io::Error::other("the worker's pipes were not set up"));
         };
-        // Frames are large: a 1 MiB pipe (the unprivileged maximum) takes one in fewer
-        // wake-ups than the default 64 KiB. Best effort.
-        // SAFETY: F_SETPIPE_SZ on a pipe this process owns; no memory is passed.
-        let _ = unsafe { libc::fcntl(rx.as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
+        set_pipe_size(&rx);
         Ok(Link {
             rx: Box::new(rx),
             tx: Box::new(tx),
@@ -299,9 +302,28 @@ impl Link {
         })
     }
 
+    /// A link over a pipe from a worker (`rx`) and one to it (`tx`): a worker served in
+    /// this process, as a spawned one is (tests, measurements).
+    pub fn over_pipes(rx: io::PipeReader, tx: io::PipeWriter, program: &str) -> Link {
+        set_pipe_size(&rx);
+        Link {
+            rx: Box::new(rx),
+            tx: Box::new(tx),
+            child: None,
+            program: program.to_string(),
+        }
+    }
+
     fn pid(&self) -> Option<u32> {
         self.child.as_ref().map(Child::id)
     }
+}
+
+/// Frames are large: a 1 MiB pipe (the unprivileged maximum) takes one in fewer wake-ups
+/// than the default 64 KiB. Best effort.
+fn set_pipe_size(pipe: &impl AsFd) {
+    // SAFETY: F_SETPIPE_SZ on a pipe this process owns; no memory is passed.
+    let _ = unsafe { libc::fcntl(pipe.as_fd().as_raw_fd(), libc::F_SETPIPE_SZ, 1 << 20) };
 }
 
 /// An exit status as the reason names it: `exit status: 3`, `signal: 6 (SIGABRT) (core
@@ -1285,6 +1307,101 @@ mod tests {
             ),
             "{no:?}"
         );
+    }
+
+    /// A camera that hands out the same frame at once (the transport's cost alone).
+    struct Fixed {
+        info: StreamInfo,
+        bytes: Vec<u8>,
+        n: u64,
+    }
+
+    impl FrameSource for Fixed {
+        fn stream(&self) -> &StreamInfo {
+            &self.info
+        }
+        fn start(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn next_frame(&mut self, pool: &FramePool, _: Duration) -> Result<Frame, SourceError> {
+            self.n += 1;
+            Ok(Frame {
+                sequence: self.n,
+                timestamp_ns: self.n,
+                arrival_unix_ns: self.n,
+                format: self.info.format,
+                data: pool.copy_from(&self.bytes),
+            })
+        }
+        fn stats(&self) -> SourceStats {
+            SourceStats {
+                frames: self.n,
+                ..SourceStats::default()
+            }
+        }
+    }
+
+    fn fixed(w: u32, h: u32) -> Fixed {
+        let format = crate::frame::FrameFormat::packed(FourCc::BGR24, w, h);
+        let len = format.frame_len().unwrap();
+        Fixed {
+            info: StreamInfo::new("cam0", format),
+            bytes: (0..len).map(|i| (i % 253) as u8).collect(),
+            n: 0,
+        }
+    }
+
+    /// What a frame costs through a worker (pipes as a spawned worker's, 1 MiB; the worker
+    /// in a thread) against the same source called directly; prints µs per frame. Run:
+    /// `cargo nextest run --lib worker::tests::transport_cost --run-ignored only
+    /// --no-capture`.
+    #[test]
+    #[ignore = "a measurement, not a check"]
+    fn transport_cost() {
+        for (w, h, n) in [(320, 240, 2000), (640, 480, 1000), (1920, 1080, 200)] {
+            let pool = FramePool::new(4);
+            let mut direct = fixed(w, h);
+            let t = Instant::now();
+            for _ in 0..n {
+                drop(direct.next_frame(&pool, Duration::from_secs(1)).unwrap());
+            }
+            let direct_us = t.elapsed().as_secs_f64() * 1e6 / f64::from(n);
+            let (from_worker, worker_out) = io::pipe().unwrap();
+            let (mut worker_in, to_worker) = io::pipe().unwrap();
+            let worker = std::thread::spawn(move || {
+                let mut out = worker_out;
+                set_pipe_size(&out);
+                let mut open = |_: &CameraRef, _: &CaptureConfig| {
+                    let n = Negotiated {
+                        status: super::super::ConfigStatus::Valid,
+                        adjustments: vec![],
+                        controls: vec![],
+                    };
+                    Ok((Box::new(fixed(w, h)) as Box<dyn FrameSource>, n))
+                };
+                serve(&mut worker_in, &mut out, &mut open);
+            });
+            let link = Link::over_pipes(from_worker, to_worker, "thread");
+            let mut src = WorkerSource::connect(link, &camera(), &cfg()).unwrap();
+            src.start().unwrap();
+            let t = Instant::now();
+            for _ in 0..n {
+                drop(src.next_frame(&pool, Duration::from_secs(5)).unwrap());
+            }
+            let proxied_us = t.elapsed().as_secs_f64() * 1e6 / f64::from(n);
+            drop(src);
+            worker.join().unwrap();
+            let mb = (w * h * 3) as f64 / 1e6;
+            eprintln!(
+                "{w}x{h} BGR3 ({mb:.2} MB): direct {direct_us:.0} µs/frame, through a worker \
+                 {proxied_us:.0} µs/frame ({:.1}x; {:.2} GB/s)",
+                proxied_us / direct_us,
+                mb / proxied_us * 1e3
+            );
+        }
     }
 
     #[test]
