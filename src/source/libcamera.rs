@@ -386,6 +386,8 @@ pub struct LibcameraSource {
 }
 
 #[cfg(feature = "libcamera")]
+// One per open camera, made once: the size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Inner {
     Worker(worker::WorkerSource),
     InProcess(device::InProcessSource),
