@@ -515,6 +515,12 @@ pub fn run_worker_if_requested() {
 
 fn run_worker() -> i32 {
     use std::os::fd::AsFd;
+    // Ctrl-C in a terminal signals the whole process group: the parent, which handles it,
+    // closes this worker in order (stop, release); its death ends it too (end of stdin).
+    // SAFETY: setting a signal's disposition to "ignore", before any other thread exists.
+    unsafe {
+        libc::signal(libc::SIGINT, libc::SIG_IGN);
+    }
     let _ = tracing::subscriber::set_global_default(WorkerLog {
         pid: std::process::id(),
     });
