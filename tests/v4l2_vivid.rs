@@ -166,6 +166,39 @@ fn the_fovea_binary_serves_as_a_libcamera_worker() {
     }
 }
 
+/// On the host: a worker whose parent has gone (the end of its stdin) exits by itself, 0.
+#[test]
+fn a_libcamera_worker_exits_when_its_parent_goes() {
+    use std::io::Read;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fovea"))
+        .arg(fovea::source::libcamera::worker::WORKER_ARG)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("starting fovea");
+    let mut hello = [0u8; 12];
+    child
+        .stdout
+        .as_mut()
+        .unwrap()
+        .read_exact(&mut hello)
+        .expect("its hello");
+    assert_eq!(&hello[..4], b"FvW1");
+    drop(child.stdin.take());
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if t.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            panic!("the worker did not exit at the end of its stdin");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    assert!(status.success(), "{status}");
+}
+
 // ---------------------------------------------------------------------------------------
 // Guest side helpers
 // ---------------------------------------------------------------------------------------

@@ -1161,12 +1161,118 @@ mod tests {
             );
         }
         assert_eq!(src.stats().timeouts, 2);
+        // Still silent long past its own bound: it hangs; killed, reaped, Disconnected.
         let t = Instant::now();
-        drop(src);
-        // Drop did not hang on the silent worker (close bound, then killed and reaped).
-        assert!(t.elapsed() < CALL_TIMEOUT + Duration::from_secs(10));
+        let e = loop {
+            match src.next_frame(&pool, Duration::from_millis(500)) {
+                Err(SourceError::Timeout { .. }) => {}
+                Err(e) => break e,
+                Ok(f) => panic!("a frame from a silent worker: {f:?}"),
+            }
+            assert!(
+                t.elapsed() < CALL_TIMEOUT + Duration::from_secs(10),
+                "not killed"
+            );
+        };
+        let text = crate::error::Chain(&e).to_string();
+        assert!(matches!(e, SourceError::Disconnected { .. }), "{text}");
+        assert!(
+            text.contains("did not answer a frame request within"),
+            "{text}"
+        );
+        assert!(text.contains("(killed: signal: 9 (SIGKILL))"), "{text}");
         // Reaped: no such process any more (not even a zombie).
         assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists());
+        let t = Instant::now();
+        drop(src);
+        assert!(
+            t.elapsed() < Duration::from_secs(1),
+            "drop waited for a dead worker"
+        );
+    }
+
+    /// A source that takes `delay` for each frame.
+    struct Slow {
+        inner: Fixed,
+        delay: Duration,
+    }
+
+    impl FrameSource for Slow {
+        fn stream(&self) -> &StreamInfo {
+            self.inner.stream()
+        }
+        fn start(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn stop(&mut self) -> Result<(), SourceError> {
+            Ok(())
+        }
+        fn next_frame(&mut self, pool: &FramePool, t: Duration) -> Result<Frame, SourceError> {
+            std::thread::sleep(self.delay);
+            self.inner.next_frame(pool, t)
+        }
+        fn stats(&self) -> SourceStats {
+            self.inner.stats()
+        }
+    }
+
+    fn slow_worker(delay: Duration) -> (WorkerSource, std::thread::JoinHandle<()>) {
+        let (a, b) = UnixStream::pair().unwrap();
+        let t = std::thread::spawn(move || {
+            let mut input = b.try_clone().unwrap();
+            let mut output = b;
+            let mut open = |_: &CameraRef, _: &CaptureConfig| {
+                let n = Negotiated {
+                    status: super::super::ConfigStatus::Valid,
+                    adjustments: vec![],
+                    controls: vec![],
+                };
+                let src = Slow {
+                    inner: fixed(16, 8),
+                    delay,
+                };
+                Ok((Box::new(src) as Box<dyn FrameSource>, n))
+            };
+            serve(&mut input, &mut output, &mut open);
+        });
+        let link = Link::over(a, "thread").unwrap();
+        (WorkerSource::connect(link, &camera(), &cfg()).unwrap(), t)
+    }
+
+    /// A frame that comes after the caller gave up is not lost: the next call takes it
+    /// (the caller saw one timeout, counted once), and frames stay in order.
+    #[test]
+    fn a_late_frame_is_taken_by_the_next_call() {
+        let (mut src, t) = slow_worker(Duration::from_millis(300));
+        let pool = FramePool::new(4);
+        let e = src
+            .next_frame(&pool, Duration::from_millis(20))
+            .unwrap_err();
+        assert!(matches!(e, SourceError::Timeout { .. }), "{e:?}");
+        let f = src.next_frame(&pool, Duration::from_secs(10)).unwrap();
+        assert_eq!(f.sequence, 1, "the frame asked for first");
+        let g = src.next_frame(&pool, Duration::from_secs(10)).unwrap();
+        assert_eq!(g.sequence, 2);
+        let s = src.stats();
+        assert_eq!((s.frames, s.timeouts), (2, 1), "{s:?}");
+        drop(src);
+        t.join().unwrap();
+    }
+
+    /// A frame still in flight when the source stops is discarded and not counted.
+    #[test]
+    fn a_frame_in_flight_at_a_stop_is_not_counted() {
+        let (mut src, t) = slow_worker(Duration::from_millis(200));
+        let pool = FramePool::new(4);
+        assert!(src.next_frame(&pool, Duration::from_millis(10)).is_err());
+        src.stop().unwrap();
+        let s = src.stats();
+        assert_eq!((s.frames, s.timeouts), (0, 1), "{s:?}");
+        let f = src.next_frame(&pool, Duration::from_secs(10)).unwrap();
+        assert_eq!(f.sequence, 2, "the discarded one was 1");
+        assert_eq!(src.stats().frames, 1);
+        drop(src);
+        t.join().unwrap();
     }
 
     #[test]
