@@ -71,6 +71,13 @@ pub fn worker_program() -> Result<PathBuf, SourceError> {
     }
 }
 
+/// `at + d`, or a year past `at` where that does not fit (a timeout of `Duration::MAX`).
+fn after(at: Instant, d: Duration) -> Instant {
+    at.checked_add(d)
+        .or_else(|| at.checked_add(Duration::from_secs(365 * 86_400)))
+        .unwrap_or(at)
+}
+
 /// The read side of a link to a worker: pollable.
 pub trait Inbound: Read + Send {
     /// The descriptor `poll(2)` watches.
@@ -724,9 +731,9 @@ impl WorkerSource {
             return;
         }
         let pending = self.next.map_or(Duration::ZERO, |p| {
-            (p.sent + p.timeout).saturating_duration_since(Instant::now())
+            after(p.sent, p.timeout).saturating_duration_since(Instant::now())
         });
-        let deadline = Instant::now() + CALL_TIMEOUT + pending;
+        let deadline = after(Instant::now(), CALL_TIMEOUT.saturating_add(pending));
         let r = self.request(&Request::Close, "close", deadline);
         match r {
             Ok(Reply::Closed) => {
@@ -773,9 +780,9 @@ impl FrameSource for WorkerSource {
         }
         self.streaming = false;
         let pending = self.next.map_or(Duration::ZERO, |p| {
-            (p.sent + p.timeout).saturating_duration_since(Instant::now())
+            after(p.sent, p.timeout).saturating_duration_since(Instant::now())
         });
-        let deadline = Instant::now() + CALL_TIMEOUT + pending;
+        let deadline = after(Instant::now(), CALL_TIMEOUT.saturating_add(pending));
         match self.request(&Request::Stop, "stop", deadline)? {
             Reply::Done { .. } => Ok(()),
             other => Err(self.unexpected(&other, "stop")),
@@ -783,7 +790,7 @@ impl FrameSource for WorkerSource {
     }
 
     fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
-        let deadline = Instant::now() + timeout;
+        let deadline = after(Instant::now(), timeout);
         if self.link.is_none() {
             return Err(self.gone_error());
         }
@@ -813,7 +820,7 @@ impl FrameSource for WorkerSource {
                 // The caller's time is up; the reply stays in flight for the next call,
                 // unless the worker is long past its own bound: then it hangs.
                 if let Some(p) = self.next.as_mut() {
-                    if p.sent.elapsed() > p.timeout + CALL_TIMEOUT {
+                    if p.sent.elapsed() > p.timeout.saturating_add(CALL_TIMEOUT) {
                         let waited = p.sent.elapsed();
                         return Err(self.fail(
                             format!("did not answer a frame request within {waited:.1?}"),
@@ -976,7 +983,9 @@ pub fn serve(input: &mut dyn Read, output: &mut dyn Write, open: &mut Opener<'_>
                 }
             }
             (Request::Next { timeout_us }, Some(src)) => {
-                match src.next_frame(&pool, Duration::from_micros(timeout_us)) {
+                // At most an hour: the in-process source adds it to the clock.
+                let wait = Duration::from_micros(timeout_us.min(3_600_000_000));
+                match src.next_frame(&pool, wait) {
                     Ok(f) => (
                         Reply::Frame {
                             sequence: f.sequence,
@@ -1085,6 +1094,8 @@ mod tests {
         src.stop().unwrap();
         src.start().unwrap();
         assert!(src.next_frame(&pool, Duration::from_secs(5)).is_ok());
+        // No timeout at all: no overflow of the clock, on either side.
+        assert!(src.next_frame(&pool, Duration::MAX).is_ok());
         drop(src);
         assert!(!t.join().unwrap(), "closed, not abandoned");
     }
