@@ -10,10 +10,10 @@
 //! ([`check_controls`]), and the message for a camera that is not there
 //! ([`no_camera_error`]), the worker process's protocol ([`wire`]) and the proxy that
 //! talks to it ([`worker`]). The camera itself is in `device` (feature `libcamera`):
-//! [`LibcameraSource`] and [`list_cameras`].
+//! `LibcameraSource` and `list_cameras` (links need the feature).
 //!
 //! # Each camera in a worker process
-//! [`LibcameraSource::open`] (what a `libcamera:<id>` source opens) runs the camera in a
+//! `LibcameraSource::open` (what a `libcamera:<id>` source opens) runs the camera in a
 //! child process and is a proxy for it ([`worker`]): libcamera 0.3 aborts the whole process
 //! when a camera whose device has gone (vimc unbound; CSI and other platform pipeline
 //! handlers, which never hear of a removal) is stopped, and a camera id registered twice in
@@ -28,10 +28,10 @@
 //! **A program that opens libcamera sources calls [`run_worker_if_requested`] first thing
 //! in `main`** (the `fovea` binary does), or sets `FOVEA_LIBCAMERA_WORKER` to a program that
 //! does (the `fovea` binary; needed when the current executable is a test harness).
-//! [`LibcameraSource::open_in_process`] keeps the camera in the calling process (the worker
+//! `LibcameraSource::open_in_process` keeps the camera in the calling process (the worker
 //! uses it).
 //!
-//! [`list_cameras`] (`fovea devices`) stays in process: it acquires and streams nothing, so
+//! `list_cameras` (`fovea devices`) stays in process: it acquires and streams nothing, so
 //! it cannot reach the abort, and a worker would only add a process start to it.
 //!
 //! Guarantees (the same as the V4L2 source's, [`super::v4l2`]; the dequeue loop is the
@@ -377,7 +377,7 @@ pub fn select_camera(camera: &CameraRef, ids: &[String]) -> Result<usize, Source
     found.ok_or_else(|| no_camera_error(camera, ids))
 }
 
-/// A libcamera camera as a [`FrameSource`] (feature `libcamera`): in a worker process
+/// A libcamera camera as a [`super::FrameSource`] (feature `libcamera`): in a worker process
 /// ([`LibcameraSource::open`], what `libcamera:<id>` sources use) or in this one
 /// ([`LibcameraSource::open_in_process`]). See the [module docs](self).
 #[cfg(feature = "libcamera")]
@@ -409,7 +409,7 @@ impl LibcameraSource {
     /// `$FOVEA_LIBCAMERA_WORKER` names, else the current executable, which must call
     /// [`run_worker_if_requested`] first thing in `main` (the `fovea` binary does). A camera
     /// unplugged, or libcamera aborting, then costs that worker, never this process, and
-    /// the source reopens in a fresh worker. Streaming starts on [`FrameSource::start`] or
+    /// the source reopens in a fresh worker. Streaming starts on [`super::FrameSource::start`] or
     /// the first `next_frame`.
     pub fn open(
         camera: &CameraRef,
@@ -491,7 +491,7 @@ impl super::FrameSource for LibcameraSource {
 
 /// Run as a libcamera worker if this process was started as one, and then exit; return at
 /// once otherwise. Call it first thing in `main` of any program that opens libcamera
-/// sources with [`LibcameraSource::open`] (or `source::open` on a `libcamera:` spec), before
+/// sources with `LibcameraSource::open` (or `source::open` on a `libcamera:` spec), before
 /// parsing arguments or starting threads: that program is re-executed with the argument
 /// [`worker::WORKER_ARG`] to run each camera. (Or set `FOVEA_LIBCAMERA_WORKER` to the
 /// `fovea` binary, which calls it.)
