@@ -10,7 +10,7 @@
 //! ([`check_controls`]), and the message for a camera that is not there
 //! ([`no_camera_error`]), the worker process's protocol ([`wire`]) and the proxy that
 //! talks to it ([`worker`]). The camera itself is in `device` (feature `libcamera`):
-//! `LibcameraSource` and `list_cameras` (links need the feature).
+//! `LibcameraSource` and `list_cameras`.
 //!
 //! # Each camera in a worker process
 //! `LibcameraSource::open` (what a `libcamera:<id>` source opens) runs the camera in a
