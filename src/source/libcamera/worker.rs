@@ -594,7 +594,7 @@ impl WorkerSource {
     }
 
     /// Read the next reply by `deadline` (a body into `pool`, or the drain pool); a
-    /// deadline passing is `Ok(None)`-like: [`ReadOutcome::Deadline`].
+    /// deadline passing is `Ok(None)`.
     fn read_once(
         &mut self,
         deadline: Instant,
@@ -692,7 +692,10 @@ impl WorkerSource {
         }
         self.streaming = false;
         self.next = None;
-        self.gone = Some(format!("{}", crate::error::Chain(&e)));
+        self.gone = Some(match &e {
+            SourceError::Disconnected { reason, .. } => reason.clone(),
+            other => crate::error::Chain(other).to_string(),
+        });
         e
     }
 
@@ -1312,6 +1315,34 @@ mod tests {
         // Later calls say the same, without a worker to ask.
         let again = src.next_frame(&pool, Duration::from_secs(1)).unwrap_err();
         assert_eq!(crate::error::Chain(&again).to_string(), text);
+        assert!(src.stop().is_ok());
+    }
+
+    /// The worker reports its device gone: that error, as it said it, now and later; the
+    /// worker (which exits) is reaped.
+    #[test]
+    fn a_device_gone_is_said_once_and_the_worker_reaped() {
+        let mut b = opened();
+        let gone = SourceError::Disconnected {
+            device: "libcamera:fake".into(),
+            reason: "the camera's device is gone (unplugged or its driver unbound)".into(),
+        };
+        let reply = Reply::Failed {
+            error: ErrorMsg::from(&gone),
+            stats: Stats::default(),
+        };
+        wire::write_message(&mut b, &reply, &[]).unwrap();
+        let (link, _dir) = scripted(&b, "sleep 1; exit 0");
+        let mut src = WorkerSource::connect(link, &camera(), &cfg()).unwrap();
+        let pid = src.pid().unwrap();
+        let pool = FramePool::new(2);
+        let e = src.next_frame(&pool, Duration::from_secs(10)).unwrap_err();
+        let want = "libcamera:fake: disconnected: the camera's device is gone (unplugged or \
+                    its driver unbound)";
+        assert_eq!(crate::error::Chain(&e).to_string(), want);
+        assert!(!std::path::Path::new(&format!("/proc/{pid}")).exists());
+        let again = src.next_frame(&pool, Duration::from_secs(1)).unwrap_err();
+        assert_eq!(crate::error::Chain(&again).to_string(), want);
         assert!(src.stop().is_ok());
     }
 
