@@ -11,7 +11,7 @@
 //!
 //! Pure computation on scenes made here (no file is read); the command line prints it.
 
-use super::{Attention, AttentionConfig, AttentionError, PolarGrid};
+use super::{Attention, AttentionConfig, AttentionError, PolarGrid, StageProfile};
 use crate::calib::{CalibError, Calibration};
 use crate::model::camera::ray;
 use crate::pipeline::{ViewSet, ViewSetError, ViewSetOptions};
@@ -439,6 +439,9 @@ pub struct CostResult {
     pub stage_other_ms: f64,
     /// stage_other / views.
     pub ratio_other: f64,
+    /// Where the stage's time went (the `reduce` one), over the frames timed and the one
+    /// before them.
+    pub profile: StageProfile,
 }
 
 /// The synthetic WAF camera of `calib/example-waf.ron`, 1280 × 960.
@@ -530,5 +533,6 @@ pub fn measure_cost(config: &EvalConfig, frames: usize) -> Result<CostResult, Ev
         other_reduce,
         stage_other_ms: rm * 1e3,
         ratio_other: rm / vm,
+        profile: *stage.profile(),
     })
 }

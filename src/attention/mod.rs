@@ -60,6 +60,7 @@ mod stage;
 pub use grid::PolarGrid;
 pub use stage::Attention;
 
+
 use crate::remap::RemapError;
 use serde::{Deserialize, Serialize};
 
@@ -112,6 +113,96 @@ impl Default for AttentionConfig {
             min_cells: 1,
             max_events: 8,
         }
+    }
+}
+
+/// Where the stage's time went and how much it found, summed over the frames it has taken
+/// since it was built ([`Attention::profile`]): each phase's wall time on the calling
+/// thread, ns, and the counts that drive them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct StageProfile {
+    /// The working band the stage computes on: (columns, rows).
+    pub band: (usize, usize),
+    /// Its cells (para-fovea and periphery).
+    pub cells: usize,
+    /// Of those, the periphery's.
+    pub periphery_cells: usize,
+    /// Frames taken, and of those compared with the one before (all but the first).
+    pub frames: u64,
+    /// Frames compared.
+    pub compared: u64,
+    /// Reading the view into the working band and its reduced copy.
+    pub load_ns: u64,
+    /// The rotation and scale search on the reduced band.
+    pub coarse_ns: u64,
+    /// The two global Lucas–Kanade steps on the reduced band.
+    pub global_lk_ns: u64,
+    /// The per-cell pass over the working band (gradients, Lucas–Kanade sums, changes).
+    pub cells_ns: u64,
+    /// The median refinement of the ego-motion and the cells' flows.
+    pub refine_ns: u64,
+    /// Thresholds and grouping the moving cells into events.
+    pub detect_ns: u64,
+    /// The events' block matching.
+    pub flow_ns: u64,
+    /// Cells whose Lucas–Kanade sums were computed, summed over the frames.
+    pub cells_fitted: u64,
+    /// Moving periphery cells, summed over the frames.
+    pub moving_cells: u64,
+    /// Events found (before the `max_events` cut), summed over the frames.
+    pub events_found: u64,
+    /// Events reported, summed over the frames.
+    pub events: u64,
+}
+
+impl StageProfile {
+    /// Every phase's time, ns.
+    pub fn total_ns(&self) -> u64 {
+        self.load_ns
+            + self.coarse_ns
+            + self.global_lk_ns
+            + self.cells_ns
+            + self.refine_ns
+            + self.detect_ns
+            + self.flow_ns
+    }
+
+    /// The phases by name with their mean time per frame taken, ms.
+    pub fn phases_ms(&self) -> [(&'static str, f64); 7] {
+        let n = self.frames.max(1) as f64 * 1e6;
+        [
+            ("load", self.load_ns as f64 / n),
+            ("coarse search", self.coarse_ns as f64 / n),
+            ("global LK", self.global_lk_ns as f64 / n),
+            ("cell pass", self.cells_ns as f64 / n),
+            ("refine", self.refine_ns as f64 / n),
+            ("detect", self.detect_ns as f64 / n),
+            ("block matching", self.flow_ns as f64 / n),
+        ]
+    }
+
+    /// One line: band, mean ms per phase, per-frame counts.
+    pub fn summary(&self) -> String {
+        let n = self.compared.max(1) as f64;
+        let phases: Vec<String> = self
+            .phases_ms()
+            .iter()
+            .map(|(name, ms)| format!("{name} {ms:.3}"))
+            .collect();
+        format!(
+            "band {}×{}, {} cells ({} periphery); ms a frame: {} (Σ {:.3}); a compared frame: \
+             {:.0} cells fitted, {:.1} moving, {:.2} events found, {:.2} reported",
+            self.band.0,
+            self.band.1,
+            self.cells,
+            self.periphery_cells,
+            phases.join(", "),
+            self.total_ns() as f64 / self.frames.max(1) as f64 / 1e6,
+            self.cells_fitted as f64 / n,
+            self.moving_cells as f64 / n,
+            self.events_found as f64 / n,
+            self.events as f64 / n,
+        )
     }
 }
 

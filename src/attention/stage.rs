@@ -8,10 +8,19 @@
 
 use super::{
     AttentionConfig, AttentionError, AttentionFrame, AttentionPoint, CellMotion, EgoMotion,
-    MotionEvent, PolarGrid,
+    MotionEvent, PolarGrid, StageProfile,
 };
 use crate::remap::{ImageRef, PixelKind};
 use std::f64::consts::{PI, TAU};
+use std::time::Instant;
+
+/// The time since `*t`, ns, and `*t` moved to now.
+fn lap(t: &mut Instant) -> u64 {
+    let now = Instant::now();
+    let ns = now.saturating_duration_since(*t).as_nanos();
+    *t = now;
+    u64::try_from(ns).unwrap_or(u64::MAX)
+}
 
 /// A band cell's fit in one pass.
 #[derive(Debug, Clone, Copy, Default)]
@@ -95,6 +104,7 @@ pub struct Attention {
     frames: u64,
     attention: Option<AttentionPoint>,
     threshold: f64,
+    profile: StageProfile,
 }
 
 fn setting(setting: &'static str, value: f64, constraint: &'static str) -> AttentionError {
@@ -454,6 +464,12 @@ impl Attention {
             frames: 0,
             attention: None,
             threshold: 0.0,
+            profile: StageProfile {
+                band: (w, bh),
+                cells: n_cells,
+                periphery_cells: n_periphery,
+                ..StageProfile::default()
+            },
         };
         stage.place_cells();
         Ok(stage)
@@ -467,6 +483,11 @@ impl Attention {
     /// Its settings.
     pub fn config(&self) -> &AttentionConfig {
         &self.config
+    }
+
+    /// Where its time went, summed over the frames taken since it was built.
+    pub fn profile(&self) -> &StageProfile {
+        &self.profile
     }
 
     /// Forget the previous frame (after a gap in the stream): the next frame only starts
@@ -512,24 +533,32 @@ impl Attention {
                 kind: format!("{:?}", image.kind()),
             });
         }
+        let mut t = Instant::now();
         std::mem::swap(&mut self.cur, &mut self.prev);
         std::mem::swap(&mut self.cur2, &mut self.prev2);
         self.load(image, channel);
         self.frames += 1;
+        self.profile.frames += 1;
         self.events.clear();
         self.event_members.clear();
         self.attention = None;
+        self.profile.load_ns += lap(&mut t);
         if self.frames == 1 {
             self.threshold = 0.0;
             return Ok(self.output());
         }
+        self.profile.compared += 1;
         // A search on the reduced band, two global Lucas–Kanade steps there, then one step
         // per cell of the working band that also measures what is left.
         self.coarse_search();
+        self.profile.coarse_ns += lap(&mut t);
         self.global_lk();
         self.global_lk();
+        self.profile.global_lk_ns += lap(&mut t);
         self.lk_pass(2);
+        self.profile.cells_ns += lap(&mut t);
         self.refine(false);
+        self.profile.refine_ns += lap(&mut t);
         self.detect();
         Ok(self.output())
     }
@@ -806,6 +835,7 @@ impl Attention {
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
         let ncx = self.cx.len() - 1;
+        self.profile.cells_fitted += self.fits.len() as u64;
         for r in 0..self.cy.len() - 1 {
             self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
@@ -953,6 +983,7 @@ impl Attention {
     /// per ring of cells: the residual left by resampling grows towards the rim (the
     /// lens and the view compress the periphery), and an object covers few cells of a ring.
     fn detect(&mut self) {
+        let mut t = Instant::now();
         let ncx = self.cx.len() - 1;
         for r in 0..self.row_tau.len() {
             self.scratch.clear();
@@ -964,9 +995,12 @@ impl Attention {
                 .max(self.config.min_change)
                 .max(1e-6);
         }
+        let mut moving = 0u64;
         for (i, cell) in self.cells.iter_mut().enumerate() {
             cell.moving = f64::from(cell.residual_change) > self.row_tau[i / ncx];
+            moving += u64::from(cell.moving);
         }
+        self.profile.moving_cells += moving;
         self.scratch.clear();
         self.scratch.extend_from_slice(&self.row_tau);
         self.threshold = self.median().unwrap_or(0.0);
@@ -1013,6 +1047,7 @@ impl Attention {
                 j -= 1;
             }
         }
+        self.profile.detect_ns += lap(&mut t);
         // The event's own flow, by block matching, for the events kept only (their
         // members' ranges sorted along with them).
         for e in 0..self.events.len() {
@@ -1026,6 +1061,8 @@ impl Attention {
             phi: e.phi,
             score: e.score,
         });
+        self.profile.flow_ns += lap(&mut t);
+        self.profile.events += self.events.len() as u64;
     }
 
     /// Make an event of members[start..end] and keep it if it is among the strongest.
@@ -1035,6 +1072,7 @@ impl Attention {
         if n < self.config.min_cells {
             return;
         }
+        self.profile.events_found += 1;
         let (mut sw, mut st, mut sc, mut ss, mut peak) = (0.0, 0.0, 0.0, 0.0, 0.0f64);
         for &i in &self.members[start..end] {
             let cell = &self.cells[i];

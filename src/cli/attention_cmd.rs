@@ -156,6 +156,11 @@ pub fn run(args: AttentionArgs) -> Result<()> {
             c.stage_other_ms,
             100.0 * c.ratio_other
         ));
+        text.push_str(&format!(
+            "the stage (reduce {}) phase by phase: {}\n",
+            c.reduce,
+            c.profile.summary()
+        ));
     }
     print_out(&text)
 }

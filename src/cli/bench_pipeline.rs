@@ -86,6 +86,69 @@ struct AttentionCost {
     stage_over_frame: f64,
     /// Load average (1 min) before and after.
     load: (f64, f64),
+    /// The stage phase by phase, run alone on the recording's polar views (one thread,
+    /// after the alternated runs; `frames` frames).
+    profile: fovea::attention::StageProfile,
+}
+
+/// The stage alone on the polar view of `frames` frames of the recording (looped), phase
+/// by phase.
+fn attention_profile(
+    input: &Path,
+    calib: &Calibration,
+    frames: u64,
+    config: &fovea::attention::AttentionConfig,
+) -> Result<fovea::attention::StageProfile> {
+    let pool = FramePool::new(2);
+    let mut reader = RecordingReader::open(input)?;
+    let mut stage: Option<(ViewSet, usize, Image, fovea::attention::Attention)> = None;
+    let mut decoded = Vec::new();
+    let mut done = 0u64;
+    while done < frames {
+        let Some(rec) = reader.next_frame(&pool)? else {
+            anyhow::ensure!(done > 0, "{}: no frame", input.display());
+            reader = RecordingReader::open(input)?;
+            continue;
+        };
+        let frame = rec.frame;
+        let (w, h) = (frame.format.width, frame.format.height);
+        decoded.resize(PixelKind::Gray8.len(w, h), 0);
+        decode_into(&frame.format, frame.bytes(), PixelKind::Gray8, &mut decoded)?;
+        if stage.is_none() {
+            let spec = fovea::pipeline::AttentionSpec {
+                view: "polar".into(),
+                config: config.clone(),
+            };
+            let set = ViewSet::build(
+                calib,
+                &ViewConfig::default(),
+                w,
+                h,
+                ViewSetOptions::default(),
+            )?
+            .with_attention(&spec)?;
+            let index = set
+                .views()
+                .iter()
+                .position(|v| v.name() == "polar")
+                .context("the default views have no polar view")?;
+            let view = set.views().get(index).context("polar view")?;
+            let (vw, vh) = view.size();
+            let image = Image::new(vw, vh, PixelKind::Gray8)?;
+            let grid = set.attention().context("attention plan")?.grid().clone();
+            let attention = fovea::attention::Attention::new(grid, config)?;
+            stage = Some((set, index, image, attention));
+        }
+        let Some((set, index, image, attention)) = stage.as_mut() else {
+            continue;
+        };
+        let src = ImageRef::packed(&decoded, w as usize, h as usize, PixelKind::Gray8)?;
+        let view = set.views().get(*index).context("polar view")?;
+        view.plan().run(&src, &mut image.as_mut())?;
+        attention.process(&image.as_ref())?;
+        done += 1;
+    }
+    Ok(stage.map(|s| *s.3.profile()).unwrap_or_default())
 }
 
 fn loadavg() -> f64 {
@@ -161,6 +224,8 @@ fn attention_cost(
         stage.push(st.unwrap_or(f64::NAN));
     }
     let (fw, fa, st) = (median(&mut without), median(&mut with), median(&mut stage));
+    let load1 = loadavg();
+    let profile = attention_profile(&input, calib, frames, &config)?;
     Ok(AttentionCost {
         input: INPUTS[1].to_string(),
         frames,
@@ -171,12 +236,13 @@ fn attention_cost(
         added: fa / fw - 1.0,
         stage_ms: st,
         stage_over_frame: st / fw,
-        load: (load0, loadavg()),
+        load: (load0, load1),
+        profile,
     })
 }
 
 fn print_attention(c: &AttentionCost) -> Result<()> {
-    print_out(&format!(
+    print_out(&(format!(
         "attention stage cost ({}, default views, stage on polar (reduce {}), {} runs of {} frames each way, alternated, as fast as possible): frame time {:.2} ms without, {:.2} ms with: +{:.1} % (target ≤ 15 %); the stage itself {:.2} ms a frame = {:.1} % of the frame time without it; load {:.1} → {:.1}\n",
         c.input,
         c.config.reduce,
@@ -189,7 +255,11 @@ fn print_attention(c: &AttentionCost) -> Result<()> {
         c.stage_over_frame * 100.0,
         c.load.0,
         c.load.1
-    ))
+    ) + &format!(
+        "  the stage alone on the recording's polar views, {} frames: {}\n",
+        c.profile.frames,
+        c.profile.summary()
+    )))
 }
 
 /// The paced figures: latency at 30 fps against the kernels, and reloads.
