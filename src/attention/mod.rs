@@ -60,7 +60,6 @@ mod stage;
 pub use grid::PolarGrid;
 pub use stage::Attention;
 
-
 use crate::remap::RemapError;
 use serde::{Deserialize, Serialize};
 

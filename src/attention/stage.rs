@@ -83,6 +83,7 @@ pub struct Attention {
     gx: Vec<f32>,
     gy: Vec<f32>,
     err: Vec<f32>,
+    chg: Vec<f32>,
     /// Residual-change threshold of every periphery cell row (ring), grey levels.
     row_tau: Vec<f64>,
     cells: Vec<CellMotion>,
@@ -105,6 +106,9 @@ pub struct Attention {
     attention: Option<AttentionPoint>,
     threshold: f64,
     profile: StageProfile,
+    /// Whether the hot passes run their AVX2 builds (the CPU has it; tests turn it off to
+    /// compare).
+    avx2: bool,
 }
 
 fn setting(setting: &'static str, value: f64, constraint: &'static str) -> AttentionError {
@@ -143,6 +147,7 @@ fn parabola(a: f64, b: f64, c: f64) -> f64 {
 /// Columns `xa..xa + out.len()` of row `ys` (fractional, in `[0, h − 1]`) of a
 /// band-shaped buffer moved right by `shift` columns (fractional, wrapping):
 /// `out[i] = buf(xa + i − shift, ys)`, bilinear; `xa + i` wraps around too.
+#[inline(always)]
 fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, out: &mut [f32]) {
     let y0f = ys.floor();
     let fy = ys - y0f;
@@ -180,6 +185,58 @@ fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, o
     }
 }
 
+/// `out[x]` = the mean of the `K × K` block at column `K·x` of `rows` (`K` rows of `w`):
+/// per row the block's `K` values summed left to right, the rows' sums added top to
+/// bottom, times `norm`.
+fn box_rows<const K: usize>(out: &mut [f32], rows: &[f32], w: usize, norm: f32) {
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for row in rows.chunks_exact(w).take(K) {
+        for (o, c) in out.iter_mut().zip(row.as_chunks::<K>().0) {
+            let mut s = c[0];
+            for v in &c[1..] {
+                s += v;
+            }
+            *o += s;
+        }
+    }
+    out.iter_mut().for_each(|o| *o *= norm);
+}
+
+/// Whether this CPU runs the AVX2 builds of the hot passes.
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// One row of a cell: Σ gx², gx·gy, gy², gx·e, gy·e, |e|, |change| over its pixels, left
+/// to right (lane 7 is left 0), from its `[gx, gy, e, change]` rows.
+#[inline(always)]
+fn cell_row_sums([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
+    let mut a = [0.0f32; 8];
+    for (((&gx, &gy), &e), &d) in gx.iter().zip(gy).zip(e).zip(d) {
+        let p = [
+            gx * gx,
+            gx * gy,
+            gy * gy,
+            gx * e,
+            gy * e,
+            e.abs(),
+            d.abs(),
+            0.0,
+        ];
+        for (s, v) in a.iter_mut().zip(p) {
+            *s += v;
+        }
+    }
+    a
+}
+
 /// An event's block-matching box: its largest width (columns) and the rows it uses at
 /// most (rows are subsampled beyond): bounded work per event.
 const FLOW_MAX_W: usize = 96;
@@ -214,31 +271,45 @@ struct EventBox {
 
 /// The block-matching search over whole displacements within ±`b`: every other one, then
 /// the neighbours of the best, then a parabola through the best's neighbours on each axis.
-/// `cost` is asked once per displacement (`memo` keeps them: (2b + 3)² slots, displacements
-/// up to b + 1). The sub-pixel displacement (columns, rows), or `None` when no cost is
-/// finite.
+/// `cost(dx, dy, bound)` is the displacement's cost, or `None` when that cost is certainly
+/// above `bound` (the caller may stop summing early; `f64::INFINITY` asks for the exact
+/// cost). A displacement above the bound can be neither the best nor a tie of it, so the
+/// result is the one of exact costs everywhere. Costs are asked once per displacement
+/// when exact (`memo` keeps them: (2b + 3)² slots, displacements up to b + 1; −1 marks one
+/// known only to be above some bound). The sub-pixel displacement (columns, rows), or
+/// `None` when no cost is finite.
 fn search_flow(
     b: isize,
     memo: &mut [f64],
-    mut cost: impl FnMut(isize, isize) -> f64,
+    mut cost: impl FnMut(isize, isize, f64) -> Option<f64>,
 ) -> Option<(f64, f64)> {
     let side = 2 * b + 3;
     memo.fill(f64::NAN);
-    let mut cost = |dx: isize, dy: isize| -> f64 {
+    let mut cost = |dx: isize, dy: isize, bound: f64| -> f64 {
         let i = (dy + b + 1) * side + dx + b + 1;
         match usize::try_from(i).ok().and_then(|i| memo.get_mut(i)) {
-            Some(m) if !m.is_nan() => *m,
-            Some(m) => {
-                *m = cost(dx, dy);
-                *m
-            }
-            None => cost(dx, dy),
+            Some(m) if *m >= 0.0 => *m,
+            Some(m) => match cost(dx, dy, bound) {
+                Some(v) => {
+                    *m = v;
+                    v
+                }
+                None => {
+                    *m = -1.0;
+                    f64::INFINITY
+                }
+            },
+            None => cost(dx, dy, bound).unwrap_or(f64::INFINITY),
         }
     };
+    // A bound for the whole grid from the start: the exact cost of its middle point (the
+    // best can only be lower or equal).
+    let mid = -b + 2 * (b / 2);
+    let first = cost(mid, mid, f64::INFINITY);
     let mut best = (f64::INFINITY, 0isize, 0isize);
     for dy in (-b..=b).step_by(2) {
         for dx in (-b..=b).step_by(2) {
-            let v = cost(dx, dy);
+            let v = cost(dx, dy, best.0.min(first));
             if v < best.0 {
                 best = (v, dx, dy);
             }
@@ -248,7 +319,7 @@ fn search_flow(
     for dy in cy0 - 1..=cy0 + 1 {
         for dx in cx0 - 1..=cx0 + 1 {
             if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                let v = cost(dx, dy);
+                let v = cost(dx, dy, best.0);
                 if v < best.0 {
                     best = (v, dx, dy);
                 }
@@ -259,8 +330,9 @@ fn search_flow(
         return None;
     }
     let (_, bx, by) = best;
-    let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
-    let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+    let exact = f64::INFINITY;
+    let fx = bx as f64 + parabola(cost(bx - 1, by, exact), best.0, cost(bx + 1, by, exact));
+    let fy = by as f64 + parabola(cost(bx, by - 1, exact), best.0, cost(bx, by + 1, exact));
     Some((fx, fy))
 }
 
@@ -449,6 +521,7 @@ impl Attention {
             gx: vec![0.0; w],
             gy: vec![0.0; w],
             err: vec![0.0; w],
+            chg: vec![0.0; w],
             cells: vec![CellMotion::default(); n_periphery],
             scratch: Vec::with_capacity(n_cells),
             labels: vec![0; n_periphery],
@@ -464,6 +537,7 @@ impl Attention {
             frames: 0,
             attention: None,
             threshold: 0.0,
+            avx2: cpu_has_avx2(),
             profile: StageProfile {
                 band: (w, bh),
                 cells: n_cells,
@@ -575,6 +649,11 @@ impl Attention {
     }
 
     /// Reduce the view's band by `k1` into `cur`, and `cur` by `k` into `cur2`.
+    ///
+    /// The sums are the same additions in the same order whatever the path (a pixel's
+    /// first term is added to 0, which changes nothing: the values are ≥ 0), so every
+    /// path gives the same band bit for bit; the fast ones only avoid the passes that
+    /// change nothing (adding to 0, multiplying by 1) and let the compiler vectorise.
     fn load(&mut self, image: &ImageRef<'_>, (ch, off): (usize, usize)) {
         let data = image.data();
         let stride = image.stride();
@@ -582,15 +661,20 @@ impl Attention {
         let norm1 = 1.0 / (k1 * k1) as f32;
         for y in 0..self.bh {
             let out = &mut self.cur[y * w..(y + 1) * w];
+            if k1 == 1 && ch == 1 {
+                let start = self.y0 + y;
+                if let Some(row) = data.get(start * stride..start * stride + w) {
+                    for (o, &p) in out.iter_mut().zip(row) {
+                        *o = f32::from(p);
+                    }
+                }
+                continue;
+            }
             out.iter_mut().for_each(|o| *o = 0.0);
             for dy in 0..k1 {
                 let row = &data[(self.y0 + y * k1 + dy) * stride..];
                 let row = &row[..(w * k1) * ch];
-                if k1 == 1 && ch == 1 {
-                    for (o, &p) in out.iter_mut().zip(row) {
-                        *o += f32::from(p);
-                    }
-                } else if k1 == 2 && ch == 1 {
+                if k1 == 2 && ch == 1 {
                     for (o, p) in out.iter_mut().zip(row.chunks_exact(2)) {
                         *o += f32::from(p[0]) + f32::from(p[1]);
                     }
@@ -611,14 +695,13 @@ impl Attention {
         let norm = 1.0 / (k * k) as f32;
         for j in 0..self.h2 {
             let out = &mut self.cur2[j * w2..(j + 1) * w2];
-            out.iter_mut().for_each(|o| *o = 0.0);
-            for dy in 0..k {
-                let row = &self.cur[(j * k + dy) * w..(j * k + dy) * w + w2 * k];
-                for (o, p) in out.iter_mut().zip(row.chunks_exact(k)) {
-                    *o += p.iter().sum::<f32>();
-                }
+            let rows = self.cur.get(j * k * w..(j + 1) * k * w).unwrap_or(&[]);
+            match k {
+                1 => box_rows::<1>(out, rows, w, norm),
+                2 => box_rows::<2>(out, rows, w, norm),
+                3 => box_rows::<3>(out, rows, w, norm),
+                _ => box_rows::<4>(out, rows, w, norm),
             }
-            out.iter_mut().for_each(|o| *o *= norm);
         }
     }
 
@@ -829,8 +912,31 @@ impl Attention {
     }
 
     /// One Lucas–Kanade step per band cell around the current ego-motion, on every
-    /// `step`-th row; also the raw and residual change.
+    /// `step`-th row; also the raw and residual change. Compiled for AVX2 where the CPU
+    /// has it ([`Self::avx2`]): the same operations in the same order, in wider lanes, so
+    /// the same result bit for bit (Rust fuses no multiply-add and reorders no sum).
     fn lk_pass(&mut self, step: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the CPU has AVX2 (`Attention::new`).
+            unsafe { self.lk_pass_avx2(step) };
+            return;
+        }
+        self.lk_pass_body(step);
+    }
+
+    /// [`Self::lk_pass`] for AVX2.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lk_pass_avx2(&mut self, step: usize) {
+        self.lk_pass_body(step);
+    }
+
+    #[inline(always)]
+    fn lk_pass_body(&mut self, step: usize) {
         self.set_scale_rows(self.ego.scale, true);
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
@@ -851,7 +957,8 @@ impl Attention {
                     &self.cur[up * w..(up + 1) * w],
                     &self.cur[down * w..(down + 1) * w],
                 );
-                // gx, gy, e in three row buffers (wrapping gx at both ends).
+                // gx, gy, e and the raw change in four row buffers (wrapping gx at both
+                // ends).
                 self.gx[0] = 0.5 * (row[1] - row[w - 1]);
                 self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
                 for ((g, l), rr) in self.gx[1..w - 1]
@@ -868,29 +975,17 @@ impl Attention {
                     *e = c - j;
                 }
                 let before = &self.prev[y * w..(y + 1) * w];
-                for c in 0..ncx {
+                for ((d, c), j) in self.chg.iter_mut().zip(row).zip(before) {
+                    *d = c - j;
+                }
+                let rows = [&self.gx[..], &self.gy[..], &self.err[..], &self.chg[..]];
+                for (c, acc) in self.acc.iter_mut().enumerate() {
                     let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                    let mut a = [0.0f32; 8];
-                    for ((((gx, gy), e), now), then) in self.gx[xa..xb]
-                        .iter()
-                        .zip(&self.gy[xa..xb])
-                        .zip(&self.err[xa..xb])
-                        .zip(&row[xa..xb])
-                        .zip(&before[xa..xb])
-                    {
-                        a[0] += gx * gx;
-                        a[1] += gx * gy;
-                        a[2] += gy * gy;
-                        a[3] += gx * e;
-                        a[4] += gy * e;
-                        a[5] += e.abs();
-                        a[6] += (now - then).abs();
-                    }
-                    a[7] = (xb - xa) as f32;
-                    let acc = &mut self.acc[c];
+                    let a = cell_row_sums(rows.map(|r| r.get(xa..xb).unwrap_or(&[])));
                     for (s, v) in acc.iter_mut().zip(a) {
                         *s += v;
                     }
+                    acc[7] += (xb - xa) as f32;
                 }
             }
             for c in 0..ncx {
@@ -1180,29 +1275,42 @@ impl Attention {
             }
         }
         let (flow_rows, flow_slot) = (&self.flow_rows, &self.flow_slot);
-        let cost = |dx: isize, dy: isize| {
-            let (mut acc, mut n) = (0.0f32, 0usize);
+        // The previous frame's row that box row `y` is compared with at `dy`, if warped.
+        let then_row = |y: usize, dy: isize, off: usize| {
+            let yy = usize::try_from(y as isize - dy).ok()?;
+            let slot = *flow_slot.get(yy)?;
+            if slot == u32::MAX {
+                return None;
+            }
+            let at = slot as usize * pw + off;
+            flow_rows.get(at..at + bw)
+        };
+        // Mean |now − then| over the rows compared; `None` as soon as the sum so far
+        // shows it above `bound` (the sum only grows: every term is ≥ 0, and adding one
+        // to a float never lowers it).
+        let cost = |dx: isize, dy: isize, bound: f64| {
             let off = (pad as isize - dx) as usize;
-            for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
-                let yy = y as isize - dy;
-                let Some(&slot) = usize::try_from(yy).ok().and_then(|yy| flow_slot.get(yy)) else {
-                    continue;
-                };
-                if slot == u32::MAX {
-                    continue;
-                }
-                let at = slot as usize * pw + off;
-                let Some(then) = flow_rows.get(at..at + bw) else {
+            let box_rows = || (ya..yb).step_by(row_step);
+            let n = box_rows()
+                .filter(|&y| then_row(y, dy, off).is_some())
+                .count()
+                * bw;
+            if n * 2 < rows * bw {
+                return Some(f64::INFINITY);
+            }
+            // Above this sum, acc / n > bound whatever the rounding.
+            let stop = bound * n as f64 * (1.0 + 1e-9);
+            let mut acc = 0.0f32;
+            for (now, y) in now.iter().zip(box_rows()) {
+                let Some(then) = then_row(y, dy, off) else {
                     continue;
                 };
                 acc += sad(&now[..bw], then);
-                n += bw;
+                if f64::from(acc) > stop {
+                    return None;
+                }
             }
-            if n * 2 < rows * bw {
-                f64::INFINITY
-            } else {
-                f64::from(acc) / n as f64
-            }
+            Some(f64::from(acc) / n as f64)
         };
         let mid = ((ya + yb) / 2).min(bh - 1);
         let flow = search_flow(b, &mut self.flow_costs, cost).map_or((0.0, 0.0), |(fx, fy)| {
@@ -1291,6 +1399,52 @@ mod tests {
                 "n {n}: {got} vs {naive}"
             );
         }
+    }
+
+    /// The search with costs that stop early at the bound finds what it finds with every
+    /// cost exact: random cost surfaces (sums of non-negative terms, as block matching's
+    /// are), ties included, every radius 1–8.
+    #[test]
+    fn block_matching_search_stopping_at_the_bound_finds_what_exact_costs_find() {
+        let mut s = 99u64;
+        let mut stopped = 0usize;
+        for trial in 0..400 {
+            let b = 1 + trial % 8;
+            let side = 2 * b + 3;
+            // Terms of every displacement's sum; coarse values make ties common.
+            let terms: Vec<Vec<f32>> = (0..side * side)
+                .map(|_| (0..12).map(|_| (rng(&mut s) / 32.0).floor()).collect())
+                .collect();
+            let at = |dx: isize, dy: isize| {
+                let i = (dy + b as isize + 1) * side as isize + dx + b as isize + 1;
+                &terms[i as usize]
+            };
+            let exact = |dx: isize, dy: isize| {
+                let t = at(dx, dy);
+                f64::from(t.iter().sum::<f32>()) / t.len() as f64
+            };
+            let mut asked = 0usize;
+            let bounded = |dx: isize, dy: isize, bound: f64| {
+                asked += 1;
+                let t = at(dx, dy);
+                let stop = bound * t.len() as f64 * (1.0 + 1e-9);
+                let mut acc = 0.0f32;
+                for v in t {
+                    acc += v;
+                    if f64::from(acc) > stop {
+                        stopped += 1;
+                        return None;
+                    }
+                }
+                Some(f64::from(acc) / t.len() as f64)
+            };
+            let mut memo = vec![0.0; side * side];
+            let want = search_flow(b as isize, &mut memo, |dx, dy, _| Some(exact(dx, dy)));
+            let got = search_flow(b as isize, &mut memo, bounded);
+            assert_eq!(got, want, "trial {trial}, radius {b}");
+            assert!(asked > 0);
+        }
+        assert!(stopped > 1000, "costs stop early: {stopped}");
     }
 
     /// A textured pinhole-grid frame; with `moved`, the box of rows 70..100 and columns
@@ -1385,7 +1539,7 @@ mod tests {
         };
         let mut memo = vec![f64::NAN; ((2 * b + 3) * (2 * b + 3)) as usize];
         let mid = ((ya + yb) / 2).min(bh - 1);
-        search_flow(b, &mut memo, cost)
+        search_flow(b, &mut memo, |dx, dy, _| Some(cost(dx, dy)))
             .map_or((0.0, 0.0), |(fx, fy)| (fy * st.dtheta[mid], fx * st.dphi))
     }
 }

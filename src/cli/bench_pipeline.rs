@@ -91,9 +91,39 @@ struct AttentionCost {
     profile: fovea::attention::StageProfile,
 }
 
+/// Passes of the stage alone over the same frames: each phase's time is its least over
+/// them (what the stage costs when nothing else wants the core).
+const PROFILE_PASSES: usize = 5;
+
 /// The stage alone on the polar view of `frames` frames of the recording (looped), phase
-/// by phase.
+/// by phase: [`PROFILE_PASSES`] passes, a new stage each, each phase's least time.
 fn attention_profile(
+    input: &Path,
+    calib: &Calibration,
+    frames: u64,
+    config: &fovea::attention::AttentionConfig,
+) -> Result<fovea::attention::StageProfile> {
+    let mut best: Option<fovea::attention::StageProfile> = None;
+    for _ in 0..PROFILE_PASSES {
+        let p = attention_profile_pass(input, calib, frames, config)?;
+        best = Some(match best {
+            None => p,
+            Some(b) => fovea::attention::StageProfile {
+                load_ns: b.load_ns.min(p.load_ns),
+                coarse_ns: b.coarse_ns.min(p.coarse_ns),
+                global_lk_ns: b.global_lk_ns.min(p.global_lk_ns),
+                cells_ns: b.cells_ns.min(p.cells_ns),
+                refine_ns: b.refine_ns.min(p.refine_ns),
+                detect_ns: b.detect_ns.min(p.detect_ns),
+                flow_ns: b.flow_ns.min(p.flow_ns),
+                ..b
+            },
+        });
+    }
+    best.context("no profile pass")
+}
+
+fn attention_profile_pass(
     input: &Path,
     calib: &Calibration,
     frames: u64,
@@ -256,7 +286,8 @@ fn print_attention(c: &AttentionCost) -> Result<()> {
         c.load.0,
         c.load.1
     ) + &format!(
-        "  the stage alone on the recording's polar views, {} frames: {}\n",
+        "  the stage alone on the recording's polar views, {} frames (each phase the least \
+         of {PROFILE_PASSES} passes): {}\n",
         c.profile.frames,
         c.profile.summary()
     )))
