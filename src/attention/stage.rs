@@ -237,6 +237,42 @@ fn cell_row_sums([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
     a
 }
 
+/// [`cell_row_sums`] in AVX2 lanes: per pixel the seven products side by side in one
+/// vector (`[gx, gx, gy, gx, gy, e, c, c] × [gx, gy, gy, e, e, 1, 1, 1]`, the last three
+/// made absolute), added to one running vector — every lane the same multiplications
+/// and additions in the same order as the plain function's, so the same sums bit for bit.
+///
+/// # Safety
+/// The CPU supports AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cell_row_sums_avx2([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
+    use std::arch::x86_64::{
+        _mm256_add_ps, _mm256_and_ps, _mm256_blend_ps, _mm256_broadcast_ss, _mm256_castsi256_ps,
+        _mm256_mul_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    let ones = _mm256_set1_ps(1.0);
+    let abs = 0x7fff_ffff;
+    let mask = _mm256_castsi256_ps(_mm256_setr_epi32(-1, -1, -1, -1, -1, abs, abs, abs));
+    let mut acc = _mm256_setzero_ps();
+    for (((gx, gy), e), d) in gx.iter().zip(gy).zip(e).zip(d) {
+        let (x, y) = (_mm256_broadcast_ss(gx), _mm256_broadcast_ss(gy));
+        let (e, d) = (_mm256_broadcast_ss(e), _mm256_broadcast_ss(d));
+        let a =
+            _mm256_blend_ps::<0xC0>(_mm256_blend_ps::<0x20>(_mm256_blend_ps::<0x14>(x, y), e), d);
+        let b = _mm256_blend_ps::<0xE0>(
+            _mm256_blend_ps::<0x18>(_mm256_blend_ps::<0x06>(x, y), e),
+            ones,
+        );
+        acc = _mm256_add_ps(acc, _mm256_and_ps(_mm256_mul_ps(a, b), mask));
+    }
+    let mut out = [0.0f32; 8];
+    // SAFETY: `out` holds the eight floats written.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), acc) };
+    out[7] = 0.0;
+    out
+}
+
 /// An event's block-matching box: its largest width (columns) and the rows it uses at
 /// most (rows are subsampled beyond): bounded work per event.
 const FLOW_MAX_W: usize = 96;
@@ -922,7 +958,7 @@ impl Attention {
             unsafe { self.lk_pass_avx2(step) };
             return;
         }
-        self.lk_pass_body(step);
+        self.lk_pass_body::<false>(step);
     }
 
     /// [`Self::lk_pass`] for AVX2.
@@ -932,11 +968,12 @@ impl Attention {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn lk_pass_avx2(&mut self, step: usize) {
-        self.lk_pass_body(step);
+        self.lk_pass_body::<true>(step);
     }
 
+    /// The pass; `AVX2`: the caller runs with AVX2 (only [`Self::lk_pass_avx2`] says so).
     #[inline(always)]
-    fn lk_pass_body(&mut self, step: usize) {
+    fn lk_pass_body<const AVX2: bool>(&mut self, step: usize) {
         self.set_scale_rows(self.ego.scale, true);
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
@@ -981,7 +1018,16 @@ impl Attention {
                 let rows = [&self.gx[..], &self.gy[..], &self.err[..], &self.chg[..]];
                 for (c, acc) in self.acc.iter_mut().enumerate() {
                     let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                    let a = cell_row_sums(rows.map(|r| r.get(xa..xb).unwrap_or(&[])));
+                    let cell = rows.map(|r| r.get(xa..xb).unwrap_or(&[]));
+                    #[cfg(target_arch = "x86_64")]
+                    let a = if AVX2 {
+                        // SAFETY: AVX2 is on (the body's contract).
+                        unsafe { cell_row_sums_avx2(cell) }
+                    } else {
+                        cell_row_sums(cell)
+                    };
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let a = cell_row_sums(cell);
                     for (s, v) in acc.iter_mut().zip(a) {
                         *s += v;
                     }
@@ -1401,6 +1447,47 @@ mod tests {
         }
     }
 
+    /// The AVX2 build of the cell pass gives the plain build's output bit for bit: every
+    /// cell and event of frames with a moved box (on a CPU without AVX2 both runs are
+    /// the plain build, and the test says nothing).
+    #[test]
+    fn the_avx2_cell_pass_gives_the_plain_one_bit_for_bit() {
+        let (w, h) = (256, 128);
+        let grid = PolarGrid::pinhole(w, h, 60f64.to_radians()).unwrap();
+        let mut fast = Attention::new(grid.clone(), &AttentionConfig::default()).unwrap();
+        let mut plain = Attention::new(grid, &AttentionConfig::default()).unwrap();
+        plain.avx2 = false;
+        let frames = [
+            frame(w, h, None),
+            frame(w, h, Some((2.0, 1.0))),
+            frame(w, h, Some((-1.5, 2.5))),
+            frame(w, h, Some((0.5, -2.0))),
+        ];
+        let mut events = 0;
+        for f in &frames {
+            let img = ImageRef::packed(f, w, h, PixelKind::Gray8).unwrap();
+            let a = fast.process(&img).unwrap();
+            let (a_cells, a_events, a_ego) = (a.cells.to_vec(), a.events.to_vec(), a.ego);
+            let b = plain.process(&img).unwrap();
+            assert_eq!(a_ego, b.ego);
+            assert_eq!(a_events, b.events);
+            for (x, y) in a_cells.iter().zip(b.cells) {
+                assert_eq!(
+                    [x.change, x.residual_change, x.dtheta, x.dphi].map(f32::to_bits),
+                    [y.change, y.residual_change, y.dtheta, y.dphi].map(f32::to_bits)
+                );
+            }
+            events += b.events.len();
+        }
+        assert!(events > 0, "the moved box raises events");
+        for (x, y) in fast.fits.iter().zip(&plain.fits) {
+            assert_eq!(
+                (x.dx.to_bits(), x.dy.to_bits(), x.ok),
+                (y.dx.to_bits(), y.dy.to_bits(), y.ok)
+            );
+        }
+    }
+
     /// The search with costs that stop early at the bound finds what it finds with every
     /// cost exact: random cost surfaces (sums of non-negative terms, as block matching's
     /// are), ties included, every radius 1–8.
@@ -1511,7 +1598,7 @@ mod tests {
             warp_range(&st.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
         }
         let mut then = [0.0f32; FLOW_MAX_W];
-        let cost = |dx: isize, dy: isize| {
+        let mut cost = |dx: isize, dy: isize| {
             let (mut acc, mut n) = (0.0f32, 0usize);
             for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
                 let yy = y as isize - dy;
