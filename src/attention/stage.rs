@@ -8,10 +8,19 @@
 
 use super::{
     AttentionConfig, AttentionError, AttentionFrame, AttentionPoint, CellMotion, EgoMotion,
-    MotionEvent, PolarGrid,
+    MotionEvent, PolarGrid, StageProfile,
 };
 use crate::remap::{ImageRef, PixelKind};
 use std::f64::consts::{PI, TAU};
+use std::time::Instant;
+
+/// The time since `*t`, ns, and `*t` moved to now.
+fn lap(t: &mut Instant) -> u64 {
+    let now = Instant::now();
+    let ns = now.saturating_duration_since(*t).as_nanos();
+    *t = now;
+    u64::try_from(ns).unwrap_or(u64::MAX)
+}
 
 /// A band cell's fit in one pass.
 #[derive(Debug, Clone, Copy, Default)]
@@ -74,6 +83,7 @@ pub struct Attention {
     gx: Vec<f32>,
     gy: Vec<f32>,
     err: Vec<f32>,
+    chg: Vec<f32>,
     /// Residual-change threshold of every periphery cell row (ring), grey levels.
     row_tau: Vec<f64>,
     cells: Vec<CellMotion>,
@@ -95,6 +105,10 @@ pub struct Attention {
     frames: u64,
     attention: Option<AttentionPoint>,
     threshold: f64,
+    profile: StageProfile,
+    /// Whether the hot passes run their AVX2 builds (the CPU has it; tests turn it off to
+    /// compare).
+    avx2: bool,
 }
 
 fn setting(setting: &'static str, value: f64, constraint: &'static str) -> AttentionError {
@@ -133,6 +147,7 @@ fn parabola(a: f64, b: f64, c: f64) -> f64 {
 /// Columns `xa..xa + out.len()` of row `ys` (fractional, in `[0, h − 1]`) of a
 /// band-shaped buffer moved right by `shift` columns (fractional, wrapping):
 /// `out[i] = buf(xa + i − shift, ys)`, bilinear; `xa + i` wraps around too.
+#[inline(always)]
 fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, out: &mut [f32]) {
     let y0f = ys.floor();
     let fy = ys - y0f;
@@ -170,6 +185,94 @@ fn warp_range(buf: &[f32], w: usize, h: usize, ys: f32, shift: f64, xa: usize, o
     }
 }
 
+/// `out[x]` = the mean of the `K × K` block at column `K·x` of `rows` (`K` rows of `w`):
+/// per row the block's `K` values summed left to right, the rows' sums added top to
+/// bottom, times `norm`.
+fn box_rows<const K: usize>(out: &mut [f32], rows: &[f32], w: usize, norm: f32) {
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for row in rows.chunks_exact(w).take(K) {
+        for (o, c) in out.iter_mut().zip(row.as_chunks::<K>().0) {
+            let mut s = c[0];
+            for v in &c[1..] {
+                s += v;
+            }
+            *o += s;
+        }
+    }
+    out.iter_mut().for_each(|o| *o *= norm);
+}
+
+/// Whether this CPU runs the AVX2 builds of the hot passes.
+fn cpu_has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// One row of a cell: Σ gx², gx·gy, gy², gx·e, gy·e, |e|, |change| over its pixels, left
+/// to right (lane 7 is left 0), from its `[gx, gy, e, change]` rows.
+#[inline(always)]
+fn cell_row_sums([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
+    let mut a = [0.0f32; 8];
+    for (((&gx, &gy), &e), &d) in gx.iter().zip(gy).zip(e).zip(d) {
+        let p = [
+            gx * gx,
+            gx * gy,
+            gy * gy,
+            gx * e,
+            gy * e,
+            e.abs(),
+            d.abs(),
+            0.0,
+        ];
+        for (s, v) in a.iter_mut().zip(p) {
+            *s += v;
+        }
+    }
+    a
+}
+
+/// [`cell_row_sums`] in AVX2 lanes: per pixel the seven products side by side in one
+/// vector (`[gx, gx, gy, gx, gy, e, c, c] × [gx, gy, gy, e, e, 1, 1, 1]`, the last three
+/// made absolute), added to one running vector — every lane the same multiplications
+/// and additions in the same order as the plain function's, so the same sums bit for bit.
+///
+/// # Safety
+/// The CPU supports AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cell_row_sums_avx2([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
+    use std::arch::x86_64::{
+        _mm256_add_ps, _mm256_and_ps, _mm256_blend_ps, _mm256_broadcast_ss, _mm256_castsi256_ps,
+        _mm256_mul_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    let ones = _mm256_set1_ps(1.0);
+    let abs = 0x7fff_ffff;
+    let mask = _mm256_castsi256_ps(_mm256_setr_epi32(-1, -1, -1, -1, -1, abs, abs, abs));
+    let mut acc = _mm256_setzero_ps();
+    for (((gx, gy), e), d) in gx.iter().zip(gy).zip(e).zip(d) {
+        let (x, y) = (_mm256_broadcast_ss(gx), _mm256_broadcast_ss(gy));
+        let (e, d) = (_mm256_broadcast_ss(e), _mm256_broadcast_ss(d));
+        let a =
+            _mm256_blend_ps::<0xC0>(_mm256_blend_ps::<0x20>(_mm256_blend_ps::<0x14>(x, y), e), d);
+        let b = _mm256_blend_ps::<0xE0>(
+            _mm256_blend_ps::<0x18>(_mm256_blend_ps::<0x06>(x, y), e),
+            ones,
+        );
+        acc = _mm256_add_ps(acc, _mm256_and_ps(_mm256_mul_ps(a, b), mask));
+    }
+    let mut out = [0.0f32; 8];
+    // SAFETY: `out` holds the eight floats written.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), acc) };
+    out[7] = 0.0;
+    out
+}
+
 /// An event's block-matching box: its largest width (columns) and the rows it uses at
 /// most (rows are subsampled beyond): bounded work per event.
 const FLOW_MAX_W: usize = 96;
@@ -204,31 +307,45 @@ struct EventBox {
 
 /// The block-matching search over whole displacements within ±`b`: every other one, then
 /// the neighbours of the best, then a parabola through the best's neighbours on each axis.
-/// `cost` is asked once per displacement (`memo` keeps them: (2b + 3)² slots, displacements
-/// up to b + 1). The sub-pixel displacement (columns, rows), or `None` when no cost is
-/// finite.
+/// `cost(dx, dy, bound)` is the displacement's cost, or `None` when that cost is certainly
+/// above `bound` (the caller may stop summing early; `f64::INFINITY` asks for the exact
+/// cost). A displacement above the bound can be neither the best nor a tie of it, so the
+/// result is the one of exact costs everywhere. Costs are asked once per displacement
+/// when exact (`memo` keeps them: (2b + 3)² slots, displacements up to b + 1; −1 marks one
+/// known only to be above some bound). The sub-pixel displacement (columns, rows), or
+/// `None` when no cost is finite.
 fn search_flow(
     b: isize,
     memo: &mut [f64],
-    mut cost: impl FnMut(isize, isize) -> f64,
+    mut cost: impl FnMut(isize, isize, f64) -> Option<f64>,
 ) -> Option<(f64, f64)> {
     let side = 2 * b + 3;
     memo.fill(f64::NAN);
-    let mut cost = |dx: isize, dy: isize| -> f64 {
+    let mut cost = |dx: isize, dy: isize, bound: f64| -> f64 {
         let i = (dy + b + 1) * side + dx + b + 1;
         match usize::try_from(i).ok().and_then(|i| memo.get_mut(i)) {
-            Some(m) if !m.is_nan() => *m,
-            Some(m) => {
-                *m = cost(dx, dy);
-                *m
-            }
-            None => cost(dx, dy),
+            Some(m) if *m >= 0.0 => *m,
+            Some(m) => match cost(dx, dy, bound) {
+                Some(v) => {
+                    *m = v;
+                    v
+                }
+                None => {
+                    *m = -1.0;
+                    f64::INFINITY
+                }
+            },
+            None => cost(dx, dy, bound).unwrap_or(f64::INFINITY),
         }
     };
+    // A bound for the whole grid from the start: the exact cost of its middle point (the
+    // best can only be lower or equal).
+    let mid = -b + 2 * (b / 2);
+    let first = cost(mid, mid, f64::INFINITY);
     let mut best = (f64::INFINITY, 0isize, 0isize);
     for dy in (-b..=b).step_by(2) {
         for dx in (-b..=b).step_by(2) {
-            let v = cost(dx, dy);
+            let v = cost(dx, dy, best.0.min(first));
             if v < best.0 {
                 best = (v, dx, dy);
             }
@@ -238,7 +355,7 @@ fn search_flow(
     for dy in cy0 - 1..=cy0 + 1 {
         for dx in cx0 - 1..=cx0 + 1 {
             if dx.abs() <= b && dy.abs() <= b && (dx, dy) != (cx0, cy0) {
-                let v = cost(dx, dy);
+                let v = cost(dx, dy, best.0);
                 if v < best.0 {
                     best = (v, dx, dy);
                 }
@@ -249,8 +366,9 @@ fn search_flow(
         return None;
     }
     let (_, bx, by) = best;
-    let fx = bx as f64 + parabola(cost(bx - 1, by), best.0, cost(bx + 1, by));
-    let fy = by as f64 + parabola(cost(bx, by - 1), best.0, cost(bx, by + 1));
+    let exact = f64::INFINITY;
+    let fx = bx as f64 + parabola(cost(bx - 1, by, exact), best.0, cost(bx + 1, by, exact));
+    let fy = by as f64 + parabola(cost(bx, by - 1, exact), best.0, cost(bx, by + 1, exact));
     Some((fx, fy))
 }
 
@@ -439,6 +557,7 @@ impl Attention {
             gx: vec![0.0; w],
             gy: vec![0.0; w],
             err: vec![0.0; w],
+            chg: vec![0.0; w],
             cells: vec![CellMotion::default(); n_periphery],
             scratch: Vec::with_capacity(n_cells),
             labels: vec![0; n_periphery],
@@ -454,6 +573,13 @@ impl Attention {
             frames: 0,
             attention: None,
             threshold: 0.0,
+            avx2: cpu_has_avx2(),
+            profile: StageProfile {
+                band: (w, bh),
+                cells: n_cells,
+                periphery_cells: n_periphery,
+                ..StageProfile::default()
+            },
         };
         stage.place_cells();
         Ok(stage)
@@ -467,6 +593,11 @@ impl Attention {
     /// Its settings.
     pub fn config(&self) -> &AttentionConfig {
         &self.config
+    }
+
+    /// Where its time went, summed over the frames taken since it was built.
+    pub fn profile(&self) -> &StageProfile {
+        &self.profile
     }
 
     /// Forget the previous frame (after a gap in the stream): the next frame only starts
@@ -512,24 +643,32 @@ impl Attention {
                 kind: format!("{:?}", image.kind()),
             });
         }
+        let mut t = Instant::now();
         std::mem::swap(&mut self.cur, &mut self.prev);
         std::mem::swap(&mut self.cur2, &mut self.prev2);
         self.load(image, channel);
         self.frames += 1;
+        self.profile.frames += 1;
         self.events.clear();
         self.event_members.clear();
         self.attention = None;
+        self.profile.load_ns += lap(&mut t);
         if self.frames == 1 {
             self.threshold = 0.0;
             return Ok(self.output());
         }
+        self.profile.compared += 1;
         // A search on the reduced band, two global Lucas–Kanade steps there, then one step
         // per cell of the working band that also measures what is left.
         self.coarse_search();
+        self.profile.coarse_ns += lap(&mut t);
         self.global_lk();
         self.global_lk();
+        self.profile.global_lk_ns += lap(&mut t);
         self.lk_pass(2);
+        self.profile.cells_ns += lap(&mut t);
         self.refine(false);
+        self.profile.refine_ns += lap(&mut t);
         self.detect();
         Ok(self.output())
     }
@@ -546,6 +685,11 @@ impl Attention {
     }
 
     /// Reduce the view's band by `k1` into `cur`, and `cur` by `k` into `cur2`.
+    ///
+    /// The sums are the same additions in the same order whatever the path (a pixel's
+    /// first term is added to 0, which changes nothing: the values are ≥ 0), so every
+    /// path gives the same band bit for bit; the fast ones only avoid the passes that
+    /// change nothing (adding to 0, multiplying by 1) and let the compiler vectorise.
     fn load(&mut self, image: &ImageRef<'_>, (ch, off): (usize, usize)) {
         let data = image.data();
         let stride = image.stride();
@@ -553,15 +697,20 @@ impl Attention {
         let norm1 = 1.0 / (k1 * k1) as f32;
         for y in 0..self.bh {
             let out = &mut self.cur[y * w..(y + 1) * w];
+            if k1 == 1 && ch == 1 {
+                let start = self.y0 + y;
+                if let Some(row) = data.get(start * stride..start * stride + w) {
+                    for (o, &p) in out.iter_mut().zip(row) {
+                        *o = f32::from(p);
+                    }
+                }
+                continue;
+            }
             out.iter_mut().for_each(|o| *o = 0.0);
             for dy in 0..k1 {
                 let row = &data[(self.y0 + y * k1 + dy) * stride..];
                 let row = &row[..(w * k1) * ch];
-                if k1 == 1 && ch == 1 {
-                    for (o, &p) in out.iter_mut().zip(row) {
-                        *o += f32::from(p);
-                    }
-                } else if k1 == 2 && ch == 1 {
+                if k1 == 2 && ch == 1 {
                     for (o, p) in out.iter_mut().zip(row.chunks_exact(2)) {
                         *o += f32::from(p[0]) + f32::from(p[1]);
                     }
@@ -582,14 +731,13 @@ impl Attention {
         let norm = 1.0 / (k * k) as f32;
         for j in 0..self.h2 {
             let out = &mut self.cur2[j * w2..(j + 1) * w2];
-            out.iter_mut().for_each(|o| *o = 0.0);
-            for dy in 0..k {
-                let row = &self.cur[(j * k + dy) * w..(j * k + dy) * w + w2 * k];
-                for (o, p) in out.iter_mut().zip(row.chunks_exact(k)) {
-                    *o += p.iter().sum::<f32>();
-                }
+            let rows = self.cur.get(j * k * w..(j + 1) * k * w).unwrap_or(&[]);
+            match k {
+                1 => box_rows::<1>(out, rows, w, norm),
+                2 => box_rows::<2>(out, rows, w, norm),
+                3 => box_rows::<3>(out, rows, w, norm),
+                _ => box_rows::<4>(out, rows, w, norm),
             }
-            out.iter_mut().for_each(|o| *o *= norm);
         }
     }
 
@@ -800,12 +948,37 @@ impl Attention {
     }
 
     /// One Lucas–Kanade step per band cell around the current ego-motion, on every
-    /// `step`-th row; also the raw and residual change.
+    /// `step`-th row; also the raw and residual change. Compiled for AVX2 where the CPU
+    /// has it ([`Self::avx2`]): the same operations in the same order, in wider lanes, so
+    /// the same result bit for bit (Rust fuses no multiply-add and reorders no sum).
     fn lk_pass(&mut self, step: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the CPU has AVX2 (`Attention::new`).
+            unsafe { self.lk_pass_avx2(step) };
+            return;
+        }
+        self.lk_pass_body::<false>(step);
+    }
+
+    /// [`Self::lk_pass`] for AVX2.
+    ///
+    /// # Safety
+    /// The CPU supports AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn lk_pass_avx2(&mut self, step: usize) {
+        self.lk_pass_body::<true>(step);
+    }
+
+    /// The pass; `AVX2`: the caller runs with AVX2 (only [`Self::lk_pass_avx2`] says so).
+    #[inline(always)]
+    fn lk_pass_body<const AVX2: bool>(&mut self, step: usize) {
         self.set_scale_rows(self.ego.scale, true);
         let (w, bh) = (self.w, self.bh);
         let shift = self.ego.dphi / self.dphi;
         let ncx = self.cx.len() - 1;
+        self.profile.cells_fitted += self.fits.len() as u64;
         for r in 0..self.cy.len() - 1 {
             self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
@@ -821,7 +994,8 @@ impl Attention {
                     &self.cur[up * w..(up + 1) * w],
                     &self.cur[down * w..(down + 1) * w],
                 );
-                // gx, gy, e in three row buffers (wrapping gx at both ends).
+                // gx, gy, e and the raw change in four row buffers (wrapping gx at both
+                // ends).
                 self.gx[0] = 0.5 * (row[1] - row[w - 1]);
                 self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
                 for ((g, l), rr) in self.gx[1..w - 1]
@@ -838,29 +1012,26 @@ impl Attention {
                     *e = c - j;
                 }
                 let before = &self.prev[y * w..(y + 1) * w];
-                for c in 0..ncx {
+                for ((d, c), j) in self.chg.iter_mut().zip(row).zip(before) {
+                    *d = c - j;
+                }
+                let rows = [&self.gx[..], &self.gy[..], &self.err[..], &self.chg[..]];
+                for (c, acc) in self.acc.iter_mut().enumerate() {
                     let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                    let mut a = [0.0f32; 8];
-                    for ((((gx, gy), e), now), then) in self.gx[xa..xb]
-                        .iter()
-                        .zip(&self.gy[xa..xb])
-                        .zip(&self.err[xa..xb])
-                        .zip(&row[xa..xb])
-                        .zip(&before[xa..xb])
-                    {
-                        a[0] += gx * gx;
-                        a[1] += gx * gy;
-                        a[2] += gy * gy;
-                        a[3] += gx * e;
-                        a[4] += gy * e;
-                        a[5] += e.abs();
-                        a[6] += (now - then).abs();
-                    }
-                    a[7] = (xb - xa) as f32;
-                    let acc = &mut self.acc[c];
+                    let cell = rows.map(|r| r.get(xa..xb).unwrap_or(&[]));
+                    #[cfg(target_arch = "x86_64")]
+                    let a = if AVX2 {
+                        // SAFETY: AVX2 is on (the body's contract).
+                        unsafe { cell_row_sums_avx2(cell) }
+                    } else {
+                        cell_row_sums(cell)
+                    };
+                    #[cfg(not(target_arch = "x86_64"))]
+                    let a = cell_row_sums(cell);
                     for (s, v) in acc.iter_mut().zip(a) {
                         *s += v;
                     }
+                    acc[7] += (xb - xa) as f32;
                 }
             }
             for c in 0..ncx {
@@ -953,6 +1124,7 @@ impl Attention {
     /// per ring of cells: the residual left by resampling grows towards the rim (the
     /// lens and the view compress the periphery), and an object covers few cells of a ring.
     fn detect(&mut self) {
+        let mut t = Instant::now();
         let ncx = self.cx.len() - 1;
         for r in 0..self.row_tau.len() {
             self.scratch.clear();
@@ -964,9 +1136,12 @@ impl Attention {
                 .max(self.config.min_change)
                 .max(1e-6);
         }
+        let mut moving = 0u64;
         for (i, cell) in self.cells.iter_mut().enumerate() {
             cell.moving = f64::from(cell.residual_change) > self.row_tau[i / ncx];
+            moving += u64::from(cell.moving);
         }
+        self.profile.moving_cells += moving;
         self.scratch.clear();
         self.scratch.extend_from_slice(&self.row_tau);
         self.threshold = self.median().unwrap_or(0.0);
@@ -1013,6 +1188,7 @@ impl Attention {
                 j -= 1;
             }
         }
+        self.profile.detect_ns += lap(&mut t);
         // The event's own flow, by block matching, for the events kept only (their
         // members' ranges sorted along with them).
         for e in 0..self.events.len() {
@@ -1026,6 +1202,8 @@ impl Attention {
             phi: e.phi,
             score: e.score,
         });
+        self.profile.flow_ns += lap(&mut t);
+        self.profile.events += self.events.len() as u64;
     }
 
     /// Make an event of members[start..end] and keep it if it is among the strongest.
@@ -1035,6 +1213,7 @@ impl Attention {
         if n < self.config.min_cells {
             return;
         }
+        self.profile.events_found += 1;
         let (mut sw, mut st, mut sc, mut ss, mut peak) = (0.0, 0.0, 0.0, 0.0, 0.0f64);
         for &i in &self.members[start..end] {
             let cell = &self.cells[i];
@@ -1142,29 +1321,42 @@ impl Attention {
             }
         }
         let (flow_rows, flow_slot) = (&self.flow_rows, &self.flow_slot);
-        let cost = |dx: isize, dy: isize| {
-            let (mut acc, mut n) = (0.0f32, 0usize);
+        // The previous frame's row that box row `y` is compared with at `dy`, if warped.
+        let then_row = |y: usize, dy: isize, off: usize| {
+            let yy = usize::try_from(y as isize - dy).ok()?;
+            let slot = *flow_slot.get(yy)?;
+            if slot == u32::MAX {
+                return None;
+            }
+            let at = slot as usize * pw + off;
+            flow_rows.get(at..at + bw)
+        };
+        // Mean |now − then| over the rows compared; `None` as soon as the sum so far
+        // shows it above `bound` (the sum only grows: every term is ≥ 0, and adding one
+        // to a float never lowers it).
+        let cost = |dx: isize, dy: isize, bound: f64| {
             let off = (pad as isize - dx) as usize;
-            for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
-                let yy = y as isize - dy;
-                let Some(&slot) = usize::try_from(yy).ok().and_then(|yy| flow_slot.get(yy)) else {
-                    continue;
-                };
-                if slot == u32::MAX {
-                    continue;
-                }
-                let at = slot as usize * pw + off;
-                let Some(then) = flow_rows.get(at..at + bw) else {
+            let box_rows = || (ya..yb).step_by(row_step);
+            let n = box_rows()
+                .filter(|&y| then_row(y, dy, off).is_some())
+                .count()
+                * bw;
+            if n * 2 < rows * bw {
+                return Some(f64::INFINITY);
+            }
+            // Above this sum, acc / n > bound whatever the rounding.
+            let stop = bound * n as f64 * (1.0 + 1e-9);
+            let mut acc = 0.0f32;
+            for (now, y) in now.iter().zip(box_rows()) {
+                let Some(then) = then_row(y, dy, off) else {
                     continue;
                 };
                 acc += sad(&now[..bw], then);
-                n += bw;
+                if f64::from(acc) > stop {
+                    return None;
+                }
             }
-            if n * 2 < rows * bw {
-                f64::INFINITY
-            } else {
-                f64::from(acc) / n as f64
-            }
+            Some(f64::from(acc) / n as f64)
         };
         let mid = ((ya + yb) / 2).min(bh - 1);
         let flow = search_flow(b, &mut self.flow_costs, cost).map_or((0.0, 0.0), |(fx, fy)| {
@@ -1255,6 +1447,93 @@ mod tests {
         }
     }
 
+    /// The AVX2 build of the cell pass gives the plain build's output bit for bit: every
+    /// cell and event of frames with a moved box (on a CPU without AVX2 both runs are
+    /// the plain build, and the test says nothing).
+    #[test]
+    fn the_avx2_cell_pass_gives_the_plain_one_bit_for_bit() {
+        let (w, h) = (256, 128);
+        let grid = PolarGrid::pinhole(w, h, 60f64.to_radians()).unwrap();
+        let mut fast = Attention::new(grid.clone(), &AttentionConfig::default()).unwrap();
+        let mut plain = Attention::new(grid, &AttentionConfig::default()).unwrap();
+        plain.avx2 = false;
+        let frames = [
+            frame(w, h, None),
+            frame(w, h, Some((2.0, 1.0))),
+            frame(w, h, Some((-1.5, 2.5))),
+            frame(w, h, Some((0.5, -2.0))),
+        ];
+        let mut events = 0;
+        for f in &frames {
+            let img = ImageRef::packed(f, w, h, PixelKind::Gray8).unwrap();
+            let a = fast.process(&img).unwrap();
+            let (a_cells, a_events, a_ego) = (a.cells.to_vec(), a.events.to_vec(), a.ego);
+            let b = plain.process(&img).unwrap();
+            assert_eq!(a_ego, b.ego);
+            assert_eq!(a_events, b.events);
+            for (x, y) in a_cells.iter().zip(b.cells) {
+                assert_eq!(
+                    [x.change, x.residual_change, x.dtheta, x.dphi].map(f32::to_bits),
+                    [y.change, y.residual_change, y.dtheta, y.dphi].map(f32::to_bits)
+                );
+            }
+            events += b.events.len();
+        }
+        assert!(events > 0, "the moved box raises events");
+        for (x, y) in fast.fits.iter().zip(&plain.fits) {
+            assert_eq!(
+                (x.dx.to_bits(), x.dy.to_bits(), x.ok),
+                (y.dx.to_bits(), y.dy.to_bits(), y.ok)
+            );
+        }
+    }
+
+    /// The search with costs that stop early at the bound finds what it finds with every
+    /// cost exact: random cost surfaces (sums of non-negative terms, as block matching's
+    /// are), ties included, every radius 1–8.
+    #[test]
+    fn block_matching_search_stopping_at_the_bound_finds_what_exact_costs_find() {
+        let mut s = 99u64;
+        let mut stopped = 0usize;
+        for trial in 0..400 {
+            let b = 1 + trial % 8;
+            let side = 2 * b + 3;
+            // Terms of every displacement's sum; coarse values make ties common.
+            let terms: Vec<Vec<f32>> = (0..side * side)
+                .map(|_| (0..12).map(|_| (rng(&mut s) / 32.0).floor()).collect())
+                .collect();
+            let at = |dx: isize, dy: isize| {
+                let i = (dy + b as isize + 1) * side as isize + dx + b as isize + 1;
+                &terms[i as usize]
+            };
+            let exact = |dx: isize, dy: isize| {
+                let t = at(dx, dy);
+                f64::from(t.iter().sum::<f32>()) / t.len() as f64
+            };
+            let mut asked = 0usize;
+            let bounded = |dx: isize, dy: isize, bound: f64| {
+                asked += 1;
+                let t = at(dx, dy);
+                let stop = bound * t.len() as f64 * (1.0 + 1e-9);
+                let mut acc = 0.0f32;
+                for v in t {
+                    acc += v;
+                    if f64::from(acc) > stop {
+                        stopped += 1;
+                        return None;
+                    }
+                }
+                Some(f64::from(acc) / t.len() as f64)
+            };
+            let mut memo = vec![0.0; side * side];
+            let want = search_flow(b as isize, &mut memo, |dx, dy, _| Some(exact(dx, dy)));
+            let got = search_flow(b as isize, &mut memo, bounded);
+            assert_eq!(got, want, "trial {trial}, radius {b}");
+            assert!(asked > 0);
+        }
+        assert!(stopped > 1000, "costs stop early: {stopped}");
+    }
+
     /// A textured pinhole-grid frame; with `moved`, the box of rows 70..100 and columns
     /// 40..80 shows the texture `moved` (columns, rows) further on.
     fn frame(w: usize, h: usize, moved: Option<(f64, f64)>) -> Vec<u8> {
@@ -1319,7 +1598,7 @@ mod tests {
             warp_range(&st.cur, w, bh, y as f32, 0.0, xa, &mut row[..bw]);
         }
         let mut then = [0.0f32; FLOW_MAX_W];
-        let cost = |dx: isize, dy: isize| {
+        let mut cost = |dx: isize, dy: isize| {
             let (mut acc, mut n) = (0.0f32, 0usize);
             for (now, y) in now.iter().zip((ya..yb).step_by(row_step)) {
                 let yy = y as isize - dy;
@@ -1347,7 +1626,7 @@ mod tests {
         };
         let mut memo = vec![f64::NAN; ((2 * b + 3) * (2 * b + 3)) as usize];
         let mid = ((ya + yb) / 2).min(bh - 1);
-        search_flow(b, &mut memo, cost)
+        search_flow(b, &mut memo, |dx, dy, _| Some(cost(dx, dy)))
             .map_or((0.0, 0.0), |(fx, fy)| (fy * st.dtheta[mid], fx * st.dphi))
     }
 }
