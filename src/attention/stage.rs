@@ -76,14 +76,12 @@ pub struct Attention {
     /// First cell row of the periphery.
     first_periphery: usize,
     fits: Vec<Fit>,
-    /// Per cell column of the current cell row: Lucas–Kanade sums and changes.
-    acc: Vec<[f32; 8]>,
-    /// One warped row of `prev`, and one row of gradients and residuals.
+    /// The current cell row's Lucas–Kanade sums and changes per band column
+    /// ([`add_row_products`]).
+    ring: Vec<f32>,
+    /// One warped row of `prev`, and one row of horizontal gradients.
     warped: Vec<f32>,
     gx: Vec<f32>,
-    gy: Vec<f32>,
-    err: Vec<f32>,
-    chg: Vec<f32>,
     /// Residual-change threshold of every periphery cell row (ring), grey levels.
     row_tau: Vec<f64>,
     cells: Vec<CellMotion>,
@@ -214,63 +212,50 @@ fn cpu_has_avx2() -> bool {
     }
 }
 
-/// One row of a cell: Σ gx², gx·gy, gy², gx·e, gy·e, |e|, |change| over its pixels, left
-/// to right (lane 7 is left 0), from its `[gx, gy, e, change]` rows.
-#[inline(always)]
-fn cell_row_sums([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
-    let mut a = [0.0f32; 8];
-    for (((&gx, &gy), &e), &d) in gx.iter().zip(gy).zip(e).zip(d) {
-        let p = [
-            gx * gx,
-            gx * gy,
-            gy * gy,
-            gx * e,
-            gy * e,
-            e.abs(),
-            d.abs(),
-            0.0,
-        ];
-        for (s, v) in a.iter_mut().zip(p) {
-            *s += v;
-        }
-    }
-    a
+/// The quantities summed per cell: Σ gx², gx·gy, gy², gx·e, gy·e, |e|, |change|.
+const SUMS: usize = 7;
+
+/// The rows of one band row that the cell pass reads: `row` (the current frame), its
+/// horizontal gradient `gx`, the rows above and below it (`up`, `down`: their difference
+/// times `gy_norm` is the vertical gradient), the previous frame warped by the ego-motion
+/// (`warped`) and unwarped (`before`); all of the band's width.
+struct PassRow<'a> {
+    row: &'a [f32],
+    gx: &'a [f32],
+    up: &'a [f32],
+    down: &'a [f32],
+    gy_norm: f32,
+    warped: &'a [f32],
+    before: &'a [f32],
 }
 
-/// [`cell_row_sums`] in AVX2 lanes: per pixel the seven products side by side in one
-/// vector (`[gx, gx, gy, gx, gy, e, c, c] × [gx, gy, gy, e, e, 1, 1, 1]`, the last three
-/// made absolute), added to one running vector — every lane the same multiplications
-/// and additions in the same order as the plain function's, so the same sums bit for bit.
-///
-/// # Safety
-/// The CPU supports AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn cell_row_sums_avx2([gx, gy, e, d]: [&[f32]; 4]) -> [f32; 8] {
-    use std::arch::x86_64::{
-        _mm256_add_ps, _mm256_and_ps, _mm256_blend_ps, _mm256_broadcast_ss, _mm256_castsi256_ps,
-        _mm256_mul_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps, _mm256_storeu_ps,
-    };
-    let ones = _mm256_set1_ps(1.0);
-    let abs = 0x7fff_ffff;
-    let mask = _mm256_castsi256_ps(_mm256_setr_epi32(-1, -1, -1, -1, -1, abs, abs, abs));
-    let mut acc = _mm256_setzero_ps();
-    for (((gx, gy), e), d) in gx.iter().zip(gy).zip(e).zip(d) {
-        let (x, y) = (_mm256_broadcast_ss(gx), _mm256_broadcast_ss(gy));
-        let (e, d) = (_mm256_broadcast_ss(e), _mm256_broadcast_ss(d));
-        let a =
-            _mm256_blend_ps::<0xC0>(_mm256_blend_ps::<0x20>(_mm256_blend_ps::<0x14>(x, y), e), d);
-        let b = _mm256_blend_ps::<0xE0>(
-            _mm256_blend_ps::<0x18>(_mm256_blend_ps::<0x06>(x, y), e),
-            ones,
-        );
-        acc = _mm256_add_ps(acc, _mm256_and_ps(_mm256_mul_ps(a, b), mask));
+/// One band row's products added column by column to the ring's sums (`ring`: [`SUMS`]
+/// rows of `w`, quantity q of column x at `q·w + x`). Every column is its own chain of
+/// additions, so the compiler vectorises this over columns with whatever the build
+/// targets (the AVX2 build and the plain one do the same operations per column, hence
+/// the same sums bit for bit: Rust contracts no multiply-add and reorders no sum).
+#[inline(always)]
+fn add_row_products(ring: &mut [f32], w: usize, r: &PassRow<'_>) {
+    let (s0, rest) = ring.split_at_mut(w);
+    let (s1, rest) = rest.split_at_mut(w);
+    let (s2, rest) = rest.split_at_mut(w);
+    let (s3, rest) = rest.split_at_mut(w);
+    let (s4, rest) = rest.split_at_mut(w);
+    let (s5, rest) = rest.split_at_mut(w);
+    let s6 = &mut rest[..w];
+    let (row, gx, up, down) = (&r.row[..w], &r.gx[..w], &r.up[..w], &r.down[..w]);
+    let (warped, before) = (&r.warped[..w], &r.before[..w]);
+    for x in 0..w {
+        let (gx, gy) = (gx[x], (down[x] - up[x]) * r.gy_norm);
+        let (e, d) = (row[x] - warped[x], row[x] - before[x]);
+        s0[x] += gx * gx;
+        s1[x] += gx * gy;
+        s2[x] += gy * gy;
+        s3[x] += gx * e;
+        s4[x] += gy * e;
+        s5[x] += e.abs();
+        s6[x] += d.abs();
     }
-    let mut out = [0.0f32; 8];
-    // SAFETY: `out` holds the eight floats written.
-    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), acc) };
-    out[7] = 0.0;
-    out
 }
 
 /// An event's block-matching box: its largest width (columns) and the rows it uses at
@@ -280,6 +265,7 @@ const FLOW_MAX_ROWS: usize = 32;
 
 /// Σ |a − b| over the common length, in eight lanes added at the end (one running sum
 /// would be a serial chain of f32 additions the compiler may not reorder or vectorise).
+#[inline(always)]
 fn sad(a: &[f32], b: &[f32]) -> f32 {
     const L: usize = 8;
     let n = a.len().min(b.len());
@@ -551,13 +537,10 @@ impl Attention {
             cx,
             zone,
             fits: vec![Fit::default(); n_cells],
-            acc: vec![[0.0; 8]; ncx],
+            ring: vec![0.0; SUMS * w],
             row_tau: vec![0.0; n_periphery / ncx],
             warped: vec![0.0; w],
             gx: vec![0.0; w],
-            gy: vec![0.0; w],
-            err: vec![0.0; w],
-            chg: vec![0.0; w],
             cells: vec![CellMotion::default(); n_periphery],
             scratch: Vec::with_capacity(n_cells),
             labels: vec![0; n_periphery],
@@ -980,22 +963,20 @@ impl Attention {
         let ncx = self.cx.len() - 1;
         self.profile.cells_fitted += self.fits.len() as u64;
         for r in 0..self.cy.len() - 1 {
-            self.acc.iter_mut().for_each(|a| *a = [0.0; 8]);
+            self.ring.iter_mut().for_each(|a| *a = 0.0);
+            // Rows of the ring used: a cell's pixel count is that times its width.
+            let mut used = 0usize;
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {
                 let ys = self.src_row[y];
                 if !(ys >= 0.0 && ys <= (bh - 1) as f32) {
                     continue;
                 }
+                used += 1;
                 warp_range(&self.prev, w, bh, ys, shift, 0, &mut self.warped);
                 let (up, down) = (y.saturating_sub(1), (y + 1).min(bh - 1));
-                let gy_norm = 1.0 / (down - up).max(1) as f32;
                 let row = &self.cur[y * w..(y + 1) * w];
-                let (row_up, row_down) = (
-                    &self.cur[up * w..(up + 1) * w],
-                    &self.cur[down * w..(down + 1) * w],
-                );
-                // gx, gy, e and the raw change in four row buffers (wrapping gx at both
-                // ends).
+                // gx in a row buffer (wrapping at both ends); gy, e and the change are
+                // made where they are summed.
                 self.gx[0] = 0.5 * (row[1] - row[w - 1]);
                 self.gx[w - 1] = 0.5 * (row[0] - row[w - 2]);
                 for ((g, l), rr) in self.gx[1..w - 1]
@@ -1005,51 +986,43 @@ impl Attention {
                 {
                     *g = 0.5 * (rr - l);
                 }
-                for ((g, d), u) in self.gy.iter_mut().zip(row_down).zip(row_up) {
-                    *g = (d - u) * gy_norm;
-                }
-                for ((e, c), j) in self.err.iter_mut().zip(row).zip(&self.warped) {
-                    *e = c - j;
-                }
-                let before = &self.prev[y * w..(y + 1) * w];
-                for ((d, c), j) in self.chg.iter_mut().zip(row).zip(before) {
-                    *d = c - j;
-                }
-                let rows = [&self.gx[..], &self.gy[..], &self.err[..], &self.chg[..]];
-                for (c, acc) in self.acc.iter_mut().enumerate() {
-                    let (xa, xb) = (self.cx[c], self.cx[c + 1]);
-                    let cell = rows.map(|r| r.get(xa..xb).unwrap_or(&[]));
-                    #[cfg(target_arch = "x86_64")]
-                    let a = if AVX2 {
-                        // SAFETY: AVX2 is on (the body's contract).
-                        unsafe { cell_row_sums_avx2(cell) }
-                    } else {
-                        cell_row_sums(cell)
-                    };
-                    #[cfg(not(target_arch = "x86_64"))]
-                    let a = cell_row_sums(cell);
-                    for (s, v) in acc.iter_mut().zip(a) {
-                        *s += v;
-                    }
-                    acc[7] += (xb - xa) as f32;
-                }
+                let pass = PassRow {
+                    row,
+                    gx: &self.gx,
+                    up: &self.cur[up * w..(up + 1) * w],
+                    down: &self.cur[down * w..(down + 1) * w],
+                    gy_norm: 1.0 / (down - up).max(1) as f32,
+                    warped: &self.warped,
+                    before: &self.prev[y * w..(y + 1) * w],
+                };
+                add_row_products(&mut self.ring, w, &pass);
             }
             for c in 0..ncx {
-                let [a, b, cc, bx, by, res, chg, n] = self.acc[c];
+                let (xa, xb) = (self.cx[c], self.cx[c + 1]);
+                // Each quantity's columns of the cell, left to right.
+                let [a, b, cc, bx, by, res, chg]: [f32; SUMS] = std::array::from_fn(|q| {
+                    self.ring
+                        .get(q * w + xa..q * w + xb)
+                        .map_or(0.0, |cols| cols.iter().sum())
+                });
+                let n = (used * (xb - xa)) as f32;
                 let fit = &mut self.fits[r * ncx + c];
                 *fit = Fit::default();
                 if n < 1.0 {
                     continue;
                 }
-                fit.residual = res / n;
-                fit.change = chg / n;
-                let (a, b, cc) = (f64::from(a / n), f64::from(b / n), f64::from(cc / n));
+                let inv = 1.0 / n;
+                fit.residual = res * inv;
+                fit.change = chg * inv;
+                let (a, b, cc) = (f64::from(a * inv), f64::from(b * inv), f64::from(cc * inv));
                 let det = a * cc - b * b;
-                let half_tr = 0.5 * (a + cc);
-                let lmin = half_tr - (0.25 * (a - cc) * (a - cc) + b * b).sqrt();
-                // Texture enough (a grey level per pixel of gradient in both directions).
-                if lmin > 1.0 && det > 0.0 {
-                    let (bx, by) = (f64::from(bx / n), f64::from(by / n));
+                // Texture enough (a grey level per pixel of gradient in both directions):
+                // the smaller eigenvalue tr/2 − √q above 1, i.e. tr/2 − 1 > 0 and
+                // (tr/2 − 1)² > q (no square root).
+                let over = 0.5 * (a + cc) - 1.0;
+                let q = 0.25 * (a - cc) * (a - cc) + b * b;
+                if over > 0.0 && over * over > q && det > 0.0 {
+                    let (bx, by) = (f64::from(bx * inv), f64::from(by * inv));
                     // e = cur − J = −∇cur · d  ⇒  d = −G⁻¹ b.
                     fit.dx = -(cc * bx - b * by) / det;
                     fit.dy = -(a * by - b * bx) / det;
@@ -1275,6 +1248,28 @@ impl Attention {
     /// columns wider on each side (a whole-column displacement is then an offset into
     /// it), so a cost is a sum of absolute differences of two buffers.
     fn event_flow(&mut self, start: usize, end: usize) -> (f64, f64) {
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only when the CPU has AVX2 (`Attention::new`).
+            return unsafe { self.event_flow_avx2(start, end) };
+        }
+        self.event_flow_body(start, end)
+    }
+
+    /// [`Self::event_flow`] for AVX2 (the sums of absolute differences in eight lanes
+    /// either way, and the closures it makes inherit the feature: the same result bit for
+    /// bit, in one vector instead of two).
+    ///
+    /// # Safety
+    /// The CPU supports AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn event_flow_avx2(&mut self, start: usize, end: usize) -> (f64, f64) {
+        self.event_flow_body(start, end)
+    }
+
+    #[inline(always)]
+    fn event_flow_body(&mut self, start: usize, end: usize) -> (f64, f64) {
         let (w, bh) = (self.w, self.bh);
         let Some(EventBox { xa, bw, ya, yb }) = self.event_box(start, end) else {
             return (0.0, 0.0);
@@ -1447,9 +1442,10 @@ mod tests {
         }
     }
 
-    /// The AVX2 build of the cell pass gives the plain build's output bit for bit: every
-    /// cell and event of frames with a moved box (on a CPU without AVX2 both runs are
-    /// the plain build, and the test says nothing).
+    /// The AVX2 builds of the cell pass and of block matching give the plain builds'
+    /// output bit for bit: every cell, fit and event (with its flow) of frames with a
+    /// moved box (on a CPU without AVX2 both runs are the plain build, and the test says
+    /// nothing).
     #[test]
     fn the_avx2_cell_pass_gives_the_plain_one_bit_for_bit() {
         let (w, h) = (256, 128);
