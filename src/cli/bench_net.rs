@@ -136,6 +136,12 @@ struct Run {
     views_lost: u64,
     /// The sink's own channel drops (Zenoh runs), among the views lost (× subscribers).
     sink_dropped: u64,
+    /// Which views were lost: `view#sequence ×n` (n subscribers missed it), for the
+    /// frames between the first and the last any subscriber received (a loss outside
+    /// them is counted in `views_lost` but cannot be placed).
+    lost_at: Vec<String>,
+    /// The first and last frame sequence any subscriber received.
+    received_frames: Option<(u64, u64)>,
     /// Views a second received by one subscriber (mean of the subscribers).
     views_per_s: f64,
     /// Frames a second the pipeline published.
@@ -203,6 +209,8 @@ struct Seen {
     whole_sink_ms: Vec<f64>,
     whole_wire_ms: Vec<f64>,
     received: u64,
+    /// Every view received: (view, the source frame's sequence number).
+    got: Vec<(String, u64)>,
     cpu_s: f64,
 }
 
@@ -213,6 +221,7 @@ impl Seen {
         self.whole_sink_ms.extend(other.whole_sink_ms);
         self.whole_wire_ms.extend(other.whole_wire_ms);
         self.received += other.received;
+        self.got.extend(other.got);
         self.cpu_s += other.cpu_s;
     }
 }
@@ -222,11 +231,13 @@ fn lock(seen: &Mutex<Seen>) -> std::sync::MutexGuard<'_, Seen> {
         .unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
-/// A view received now: published at `published_ns`, sent by the sink at `sent_ns` (Zenoh).
-fn record(seen: &Mutex<Seen>, view: &str, published_ns: u64, sent_ns: Option<u64>) {
+/// A view of frame `sequence` received now: published at `published_ns`, sent by the sink
+/// at `sent_ns` (Zenoh).
+fn record(seen: &Mutex<Seen>, view: &str, sequence: u64, published_ns: u64, sent_ns: Option<u64>) {
     let now = unix_now_ns();
     let mut s = lock(seen);
     s.received += 1;
+    s.got.push((view.to_string(), sequence));
     s.all_ms.push(ms_between(published_ns, now));
     if view == TARGET_VIEW {
         s.whole_ms.push(ms_between(published_ns, now));
@@ -273,6 +284,7 @@ fn subscriber(
                 record(
                     &seen,
                     view.unwrap_or(""),
+                    h.sequence,
                     h.published_unix_ns,
                     Some(h.sent_unix_ns),
                 );
@@ -379,6 +391,34 @@ impl Drop for Children {
             let _ = child.wait();
         }
     }
+}
+
+/// Where views were lost: every (view, frame) between the first and the last frame any
+/// subscriber received that fewer than `subscribers` received, as `view#sequence ×n`
+/// (at most 20 listed), and that range of frames.
+fn place_losses(
+    got: &[(String, u64)],
+    views: &[&str],
+    subscribers: usize,
+) -> (Vec<String>, Option<(u64, u64)>) {
+    let mut count: std::collections::HashMap<(&str, u64), usize> = Default::default();
+    for (v, q) in got {
+        *count.entry((v.as_str(), *q)).or_default() += 1;
+    }
+    let (Some(lo), Some(hi)) = (got.iter().map(|g| g.1).min(), got.iter().map(|g| g.1).max())
+    else {
+        return (Vec::new(), None);
+    };
+    let mut lost = Vec::new();
+    for q in lo..=hi {
+        for v in views {
+            let n = count.get(&(*v, q)).copied().unwrap_or(0);
+            if n < subscribers && lost.len() < 20 {
+                lost.push(format!("{v}#{q} ×{}", subscribers - n));
+            }
+        }
+    }
+    (lost, Some((lo, hi)))
 }
 
 struct Case<'a> {
@@ -488,7 +528,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             std::thread::spawn(move || {
                 while let Some(event) = sub.recv_timeout(Duration::from_secs(10)) {
                     match event {
-                        Event::Frame(v) => record(&seen, &v.view, v.published_unix_ns, None),
+                        Event::Frame(v) => {
+                            record(&seen, &v.view, v.sequence, v.published_unix_ns, None)
+                        }
                         Event::Status(fovea::pipeline::Status::Stopped) => break,
                         _ => {}
                     }
@@ -525,6 +567,8 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         v.sort_by(f64::total_cmp);
     }
     let expected = stats.views_out * args.subscribers as u64;
+    let names: Vec<&str> = views.views.iter().map(|v| v.name()).collect();
+    let (lost_at, received_frames) = place_losses(&s.got, &names, args.subscribers);
     let sink_dropped = stats
         .sinks
         .iter()
@@ -545,6 +589,8 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         views_received: s.received,
         views_lost: expected.saturating_sub(s.received),
         sink_dropped: sink_dropped * args.subscribers as u64,
+        lost_at,
+        received_frames,
         views_per_s: s.received as f64 / args.subscribers.max(1) as f64 / elapsed,
         fps: stats.frames_out as f64 / elapsed,
         added_ms_p50: percentile(&s.all_ms, 0.5),
@@ -706,14 +752,60 @@ pub fn run(args: NetArgs) -> Result<()> {
     } else {
         format!("views {}", args.views.join(","))
     };
+    let mut losses = String::new();
+    for r in runs.iter().filter(|r| r.views_lost > 0) {
+        let placed = if r.lost_at.is_empty() {
+            "none between the first and the last frame received".to_string()
+        } else {
+            r.lost_at.join(", ")
+        };
+        let range = r
+            .received_frames
+            .map_or("no frame received".into(), |(a, b)| {
+                format!("frames {a}–{b} received")
+            });
+        losses += &format!(
+            "lost in {} {} {:?} {:?}: {placed} ({range})\n",
+            r.input, r.output, r.transport, r.placement
+        );
+    }
     print_out(&format!(
         "{} subscribers (subs: in = sessions of this process, out = a process each), {} \
          frames a run, {pace}, {views_line}; latency from the pipeline's publication to a \
          subscriber's callback; lost = published × subscribers − received, (sink) = those \
          the sink's channel dropped; whole split into (publication → the sink's send, the \
-         send → receive) p50\n{}",
+         send → receive) p50\n{}{losses}",
         args.subscribers,
         args.frames,
         table(&rows)
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::place_losses;
+
+    /// Losses are placed by view and frame between the first and the last frame received,
+    /// with how many subscribers missed each; a view no subscriber received in that range
+    /// counts for all of them.
+    #[test]
+    fn losses_are_placed_by_view_and_frame() {
+        let views = ["whole", "rf"];
+        let mut got = Vec::new();
+        for sub in 0..3 {
+            for q in 10..15u64 {
+                for v in views {
+                    // Subscriber 1 misses whole#12; nobody gets rf#13.
+                    if (sub == 1 && v == "whole" && q == 12) || (v == "rf" && q == 13) {
+                        continue;
+                    }
+                    got.push((v.to_string(), q));
+                }
+            }
+        }
+        let (lost, range) = place_losses(&got, &views, 3);
+        assert_eq!(lost, ["whole#12 ×1", "rf#13 ×3"]);
+        assert_eq!(range, Some((10, 14)));
+        assert_eq!(place_losses(&[], &views, 3), (Vec::<String>::new(), None));
+    }
 }

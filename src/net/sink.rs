@@ -124,12 +124,17 @@ pub enum NetError {
     },
 }
 
-/// The longest a view waits for room in a peer's queue before it is dropped, µs.
+/// The longest a view cut into fragments (every view above 64 KiB) waits for room in a
+/// peer's queue before it is dropped, µs (a view that fits one batch keeps Zenoh's 1 ms).
 ///
-/// Zenoh waits 1 ms for a message that fits one batch but 50 ms for one cut into
-/// fragments (every view above 64 KiB): with a peer that does not read, each such view
-/// would hold the sink 50 ms and so starve every other subscriber. 1 ms for both.
-pub const DROP_WAIT_US: u32 = 1000;
+/// Zenoh's default is 50 ms: with a peer that does not read, each such view would hold the
+/// sink 50 ms and so starve every other subscriber. 3 ms bounds that (the five default
+/// views of a frame hold the sink at most 15 ms for a peer that reads nothing, within a
+/// 30 fps frame interval) and rides out the transmit thread's short delays: measured at 30
+/// fps to 4 subscribers over TCP, Rgb8 (`fovea bench net --outputs rgb8`, alternated runs,
+/// benches/results/idle-2026-12-23.txt), 1 ms lost a 512×512 view in about one case of
+/// six (always a `whole`, one subscriber), 3 ms none, and the sink's channel dropped none.
+pub const DROP_WAIT_US: u32 = 3000;
 
 /// Batches (of 64 KiB) in each peer's queue for the Data priority, the views' (Zenoh's
 /// default is 2, its maximum 16).
@@ -810,10 +815,10 @@ mod tests {
     }
 
     /// The daemon's session queues a frame's views for every peer (16 batches of the Data
-    /// priority, Zenoh's default 2) and gives up on a fragmented view after 1 ms (50 ms by
+    /// priority, Zenoh's default 2) and gives up on a fragmented view after 3 ms (50 ms by
     /// default), and changes nothing else of the queue.
     #[test]
-    fn the_publisher_queues_16_batches_of_views_and_drops_fragments_after_1_ms() {
+    fn the_publisher_queues_16_batches_of_views_and_drops_fragments_after_3_ms() {
         let mut config = zenoh::Config::default();
         let q = "transport/link/tx/queue";
         assert_eq!(get(&config, &format!("{q}/size/data")), "2");
@@ -824,7 +829,7 @@ mod tests {
                 &config,
                 &format!("{q}/congestion_control/drop/max_wait_before_drop_fragments")
             ),
-            "1000"
+            "3000"
         );
         for other in ["control", "real_time", "interactive_high", "data_low"] {
             assert_eq!(get(&config, &format!("{q}/size/{other}")), "2", "{other}");
