@@ -963,7 +963,7 @@ impl Attention {
         let ncx = self.cx.len() - 1;
         self.profile.cells_fitted += self.fits.len() as u64;
         for r in 0..self.cy.len() - 1 {
-            self.ring.iter_mut().for_each(|a| *a = 0.0);
+            self.ring.fill(0.0);
             // Rows of the ring used: a cell's pixel count is that times its width.
             let mut used = 0usize;
             for y in (self.cy[r]..self.cy[r + 1]).step_by(step) {

@@ -35,6 +35,7 @@ use fovea::source::replay::Pacing;
 use fovea::source::{OpenOptions, SourceSpec};
 use fovea::view::ViewConfig;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::{Arc, Mutex};
@@ -209,8 +210,8 @@ struct Seen {
     whole_sink_ms: Vec<f64>,
     whole_wire_ms: Vec<f64>,
     received: u64,
-    /// Every view received: (view, the source frame's sequence number).
-    got: Vec<(String, u64)>,
+    /// Every view received: the source frames' sequence numbers, by view.
+    got: BTreeMap<String, Vec<u64>>,
     cpu_s: f64,
 }
 
@@ -221,7 +222,9 @@ impl Seen {
         self.whole_sink_ms.extend(other.whole_sink_ms);
         self.whole_wire_ms.extend(other.whole_wire_ms);
         self.received += other.received;
-        self.got.extend(other.got);
+        for (view, seqs) in other.got {
+            self.got.entry(view).or_default().extend(seqs);
+        }
         self.cpu_s += other.cpu_s;
     }
 }
@@ -237,7 +240,13 @@ fn record(seen: &Mutex<Seen>, view: &str, sequence: u64, published_ns: u64, sent
     let now = unix_now_ns();
     let mut s = lock(seen);
     s.received += 1;
-    s.got.push((view.to_string(), sequence));
+    // A name is copied once per view, not once per sample.
+    match s.got.get_mut(view) {
+        Some(seqs) => seqs.push(sequence),
+        None => {
+            s.got.insert(view.to_string(), vec![sequence]);
+        }
+    }
     s.all_ms.push(ms_between(published_ns, now));
     if view == TARGET_VIEW {
         s.whole_ms.push(ms_between(published_ns, now));
@@ -397,16 +406,18 @@ impl Drop for Children {
 /// subscriber received that fewer than `subscribers` received, as `view#sequence ×n`
 /// (at most 20 listed), and that range of frames.
 fn place_losses(
-    got: &[(String, u64)],
+    got: &BTreeMap<String, Vec<u64>>,
     views: &[&str],
     subscribers: usize,
 ) -> (Vec<String>, Option<(u64, u64)>) {
     let mut count: std::collections::HashMap<(&str, u64), usize> = Default::default();
-    for (v, q) in got {
-        *count.entry((v.as_str(), *q)).or_default() += 1;
+    for (v, seqs) in got {
+        for &q in seqs {
+            *count.entry((v.as_str(), q)).or_default() += 1;
+        }
     }
-    let (Some(lo), Some(hi)) = (got.iter().map(|g| g.1).min(), got.iter().map(|g| g.1).max())
-    else {
+    let all = || got.values().flatten().copied();
+    let (Some(lo), Some(hi)) = (all().min(), all().max()) else {
         return (Vec::new(), None);
     };
     let mut lost = Vec::new();
@@ -784,6 +795,7 @@ pub fn run(args: NetArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::place_losses;
+    use std::collections::BTreeMap;
 
     /// Losses are placed by view and frame between the first and the last frame received,
     /// with how many subscribers missed each; a view no subscriber received in that range
@@ -791,7 +803,7 @@ mod tests {
     #[test]
     fn losses_are_placed_by_view_and_frame() {
         let views = ["whole", "rf"];
-        let mut got = Vec::new();
+        let mut got: BTreeMap<String, Vec<u64>> = BTreeMap::new();
         for sub in 0..3 {
             for q in 10..15u64 {
                 for v in views {
@@ -799,13 +811,16 @@ mod tests {
                     if (sub == 1 && v == "whole" && q == 12) || (v == "rf" && q == 13) {
                         continue;
                     }
-                    got.push((v.to_string(), q));
+                    got.entry(v.to_string()).or_default().push(q);
                 }
             }
         }
         let (lost, range) = place_losses(&got, &views, 3);
         assert_eq!(lost, ["whole#12 ×1", "rf#13 ×3"]);
         assert_eq!(range, Some((10, 14)));
-        assert_eq!(place_losses(&[], &views, 3), (Vec::<String>::new(), None));
+        assert_eq!(
+            place_losses(&BTreeMap::new(), &views, 3),
+            (Vec::<String>::new(), None)
+        );
     }
 }

@@ -141,7 +141,8 @@ pub const DROP_WAIT_US: u32 = 3000;
 ///
 /// A view above 64 KiB is cut into fragments, one batch each, and a message (a
 /// fragment, or a whole small or shared-memory view: express, so one batch each too) that
-/// finds no free batch within [`DROP_WAIT_US`] is dropped, with the rest of its view. With
+/// finds no free batch in time (a fragment within [`DROP_WAIT_US`], a message of one batch
+/// within Zenoh's 1 ms) is dropped, with the rest of its view. With
 /// 2 batches a frame's views can only be queued as fast as Zenoh's single transmit thread
 /// writes the batches before them, peer after peer, and any delay of that thread drops
 /// views. 16 batches (1 MiB a peer, allocated only when used) take a frame's views for
