@@ -482,3 +482,101 @@ fn bench_net_measures_subscribers_in_other_processes() {
         }
     }
 }
+
+/// A view of `name`, frame `sequence`, its first byte the sequence (so the subscriber can
+/// tell the frames apart).
+fn view_frame(
+    name: &str,
+    spec: &fovea::view::ViewSpec,
+    sequence: u64,
+) -> fovea::pipeline::ViewFrame {
+    let mut image = fovea::remap::Image::new(96, 64, fovea::remap::PixelKind::Gray8).unwrap();
+    image.data[0] = sequence as u8;
+    fovea::pipeline::ViewFrame {
+        sequence,
+        timestamp_ns: sequence * 1000,
+        arrival_unix_ns: 0,
+        latency_ns: 0,
+        published_unix_ns: 0,
+        view: name.into(),
+        spec: Arc::new(spec.clone()),
+        image,
+    }
+}
+
+/// Each view is published from a thread of its own: every view of every frame arrives,
+/// each view's frames in order, and the sink's report (read once its lanes are drained)
+/// counts every one, also the last frame's, offered just before the end.
+#[test]
+fn every_view_of_every_frame_arrives_in_order_from_its_own_lane() {
+    use fovea::pipeline::{Sink, SinkItem};
+    use std::collections::BTreeMap;
+    use std::sync::Mutex;
+    let (session, endpoint) = publisher_session(true);
+    let config = views();
+    let net = NetCamera::declare(
+        &session,
+        "lanes",
+        &calibration(),
+        &config,
+        Clock::Synthetic,
+        options(8),
+    )
+    .unwrap();
+    let reader = client(&endpoint, true);
+    let got: Arc<Mutex<BTreeMap<String, Vec<u64>>>> = Arc::default();
+    let g = got.clone();
+    let _sub = reader
+        .declare_subscriber("fovea/lanes/view/*")
+        .callback(move |sample| {
+            let bytes = sample.payload().to_bytes();
+            let (h, pixels) = ViewHeader::read(&bytes).unwrap();
+            assert_eq!(
+                pixels[0], h.sequence as u8,
+                "the pixels of the frame stamped"
+            );
+            let view = sample.key_expr().as_str().rsplit('/').next().unwrap();
+            g.lock()
+                .unwrap()
+                .entry(view.to_string())
+                .or_default()
+                .push(h.sequence);
+        })
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut sink = net.sink();
+    let stream: StreamInfo = pattern("GREY:96x64@30", Duration::ZERO).stream().clone();
+    sink.open(&stream).unwrap();
+    let names = ["a", "b", "c"];
+    let frames = 40u64;
+    for seq in 0..frames {
+        for (name, spec) in names.iter().zip(config.views.iter().cycle()) {
+            let item = SinkItem::View(Arc::new(view_frame(name, spec, seq)));
+            sink.consume(item).unwrap();
+        }
+        // A reader's pace: the drop policy is not what this test is about.
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let report = sink.finish().unwrap();
+    assert_eq!(
+        report.kept,
+        frames * names.len() as u64,
+        "{}",
+        report.summary
+    );
+    let deadline = Instant::now() + WAIT;
+    loop {
+        let n: usize = got.lock().unwrap().values().map(Vec::len).sum();
+        if n as u64 == report.kept || Instant::now() > deadline {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let got = got.lock().unwrap();
+    for name in names {
+        let seqs = got.get(name).map(Vec::as_slice).unwrap_or_default();
+        let expected: Vec<u64> = (0..frames).collect();
+        assert_eq!(seqs, expected.as_slice(), "view {name}");
+    }
+}

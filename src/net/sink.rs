@@ -29,6 +29,7 @@ use crate::source::{SourceSpec, StreamInfo};
 use crate::view::{ViewConfig, ViewSpec};
 use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::pubsub::Publisher;
@@ -461,7 +462,7 @@ impl NetCamera {
             status: None,
             attention: None,
             calibration_hash: lock(&self.state).current.calibration_hash,
-            counts: Counts::default(),
+            counts: Arc::new(Counts::default()),
             ros: self.ros.clone(),
         }
     }
@@ -504,22 +505,194 @@ impl NetCamera {
     }
 }
 
-#[derive(Debug, Default, Clone, Copy)]
+/// What a camera's sink and its lanes counted (shared: each lane publishes on its own
+/// thread).
+#[derive(Debug, Default)]
 struct Counts {
-    views: u64,
-    via_shm: u64,
-    shm_fallbacks: u64,
-    put_errors: u64,
-    status: u64,
-    attention: u64,
+    views: AtomicU64,
+    via_shm: AtomicU64,
+    shm_fallbacks: AtomicU64,
+    put_errors: AtomicU64,
+    status: AtomicU64,
+    attention: AtomicU64,
 }
 
+impl Counts {
+    fn put_error(&self, camera: &str, key: &str, e: &dyn std::fmt::Display) {
+        if self.put_errors.fetch_add(1, Ordering::Relaxed) == 0 {
+            tracing::warn!("camera {camera}: cannot publish on {key}: {e}");
+        } else {
+            tracing::debug!("camera {camera}: cannot publish on {key}: {e}");
+        }
+    }
+}
+
+/// A view's publishers and what its samples are stamped with (the sink's thread keeps
+/// the stamp; the lane publishes).
 struct ViewPub {
-    publisher: Publisher<'static>,
     spec: Arc<ViewSpec>,
     hash: u64,
-    /// Its ROS 2 topic, when the network section asks for one.
+    lane: Lane,
+}
+
+/// What publishes one view's samples: its Zenoh publisher, its ROS 2 topic when the
+/// network section asks for one, the camera's shared-memory pool.
+struct Publishing {
+    camera: String,
+    publisher: Publisher<'static>,
     ros: Option<super::ros::RosPublisher>,
+    shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
+    counts: Arc<Counts>,
+}
+
+/// One view's sample, stamped, for its lane.
+struct LaneJob {
+    frame: Arc<ViewFrame>,
+    header: ViewHeader,
+}
+
+/// The views of a frame come out of the pipeline's workers at nearly the same instant;
+/// published one after another from the sink's thread, the last waited for the others'
+/// shared-memory copies and puts (about 0.1 ms each for an Rgb8 view, measured on 24 Dec).
+/// So each view has a lane: a thread of its own, fed by a channel of one job, that copies
+/// and puts its samples while the other views' lanes do theirs. A lane that is still busy
+/// with its last sample (a peer's full queue holds a put up to [`DROP_WAIT_US`]) makes the
+/// sink's thread wait, so what cannot be sent in time is dropped where it always was: at
+/// the oldest end of the sink's own channel, counted in its statistics. A lane whose
+/// thread cannot be started publishes on the sink's thread instead.
+struct Lane {
+    tx: Option<crossbeam_channel::Sender<LaneJob>>,
+    thread: Option<std::thread::JoinHandle<()>>,
+    /// Publishing on the sink's thread (no lane thread).
+    inline: Option<Publishing>,
+}
+
+impl Lane {
+    fn start(view: &str, publishing: Publishing) -> Lane {
+        // One job waits while the lane publishes the one before: a frame's sample, then the
+        // next frame's.
+        let (tx, rx) = crossbeam_channel::bounded::<LaneJob>(1);
+        // Where the publishers come back from when the thread cannot be started.
+        let cell = Arc::new(Mutex::new(Some(publishing)));
+        let moved = cell.clone();
+        let spawned = std::thread::Builder::new()
+            .name(format!("fovea-zv-{view}").chars().take(15).collect())
+            .spawn(move || {
+                let Some(p) = lock(&moved).take() else { return };
+                for job in rx.iter() {
+                    p.publish(&job);
+                }
+            });
+        match spawned {
+            Ok(thread) => Lane {
+                tx: Some(tx),
+                thread: Some(thread),
+                inline: None,
+            },
+            Err(e) => {
+                let p = lock(&cell).take();
+                if let Some(p) = &p {
+                    tracing::warn!(
+                        "camera {}: view {view}: no thread of its own ({e}); publishing it \
+                         from the sink's",
+                        p.camera
+                    );
+                }
+                Lane {
+                    tx: None,
+                    thread: None,
+                    inline: p,
+                }
+            }
+        }
+    }
+
+    /// Publish `job` (on the lane's thread once the one before it is out).
+    fn send(&self, job: LaneJob) {
+        match (&self.tx, &self.inline) {
+            (Some(tx), _) => {
+                if let Err(e) = tx.send(job) {
+                    // The lane's thread is gone (it panicked): nothing to publish with.
+                    tracing::debug!("a view's lane is gone: {e}");
+                }
+            }
+            (None, Some(p)) => p.publish(&job),
+            (None, None) => {}
+        }
+    }
+
+    /// Let the lane publish what it holds, then end its thread.
+    fn close(&mut self) {
+        self.tx = None;
+        if let Some(t) = self.thread.take() {
+            if t.join().is_err() {
+                tracing::warn!("a view's publishing thread panicked");
+            }
+        }
+    }
+}
+
+impl Drop for Lane {
+    fn drop(&mut self) {
+        self.close();
+    }
+}
+
+impl Publishing {
+    /// The sample: header and pixels in one payload, in shared memory when the pool has
+    /// room (else copied), put on the view's key (and its ROS 2 topic).
+    fn publish(&self, job: &LaneJob) {
+        let (frame, header) = (&job.frame, &job.header);
+        let n = header.stride as usize * header.height as usize;
+        let Some(pixels) = frame.image.data.get(..n) else {
+            return;
+        };
+        let total = HEADER_LEN + pixels.len();
+        let mut payload: Option<ZBytes> = None;
+        if let Some(shm) = self.shm.as_ref().filter(|_| total >= SHM_MIN_BYTES) {
+            match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
+                Ok(mut buf) if buf.len() == total => {
+                    let (head, rest) = buf.split_at_mut(HEADER_LEN);
+                    header.write(head);
+                    rest.copy_from_slice(pixels);
+                    payload = Some(ZBytes::from(buf));
+                    self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(_) => {
+                    self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(e) => {
+                    if self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed) == 0 {
+                        tracing::warn!(
+                            "camera {}: shared memory full ({e:?}); copying this view",
+                            self.camera
+                        );
+                    }
+                }
+            }
+        }
+        let payload = payload.unwrap_or_else(|| {
+            let mut v = Vec::with_capacity(total);
+            v.extend_from_slice(&header.to_bytes());
+            v.extend_from_slice(pixels);
+            ZBytes::from(v)
+        });
+        let ros = self.ros.as_ref().map(|r| r.put(frame));
+        match self.publisher.put(payload).wait() {
+            Ok(()) => {
+                self.counts.views.fetch_add(1, Ordering::Relaxed);
+            }
+            Err(e) => {
+                let key = self.publisher.key_expr().to_string();
+                self.counts.put_error(&self.camera, &key, &e);
+            }
+        }
+        if let Some(Err(e)) = ros {
+            let key = format!("ROS 2 topic of view {}", frame.view);
+            self.counts
+                .put_error(&self.camera, &key, &crate::error::Chain(&e));
+        }
+    }
 }
 
 /// Publishes a camera's views, status and attention output (see the module docs). Made
@@ -534,7 +707,7 @@ pub struct ZenohSink {
     status: Option<Publisher<'static>>,
     attention: Option<Publisher<'static>>,
     calibration_hash: u64,
-    counts: Counts,
+    counts: Arc<Counts>,
     ros: Option<super::ros::RosConfig>,
 }
 
@@ -562,48 +735,52 @@ pub fn status_json(status: &Status) -> serde_json::Value {
 }
 
 impl ZenohSink {
-    fn put_error(&mut self, key: &str, e: &dyn std::fmt::Display) {
-        self.counts.put_errors += 1;
-        if self.counts.put_errors == 1 {
-            tracing::warn!("camera {}: cannot publish on {key}: {e}", self.camera);
-        } else {
-            tracing::debug!("camera {}: cannot publish on {key}: {e}", self.camera);
-        }
+    fn put_error(&self, key: &str, e: &dyn std::fmt::Display) {
+        self.counts.put_error(&self.camera, key, e);
     }
 
-    fn view(&mut self, frame: &ViewFrame) -> Result<(), SinkError> {
+    /// A view seen for the first time: its publishers, and its lane.
+    fn declare_view(&self, frame: &ViewFrame) -> Result<ViewPub, SinkError> {
+        let key = format!("fovea/{}/view/{}", self.camera, frame.view);
+        let publisher = declare_publisher(
+            &self.session,
+            key,
+            CongestionControl::Drop,
+            true,
+            Encoding::APPLICATION_OCTET_STREAM,
+        )
+        .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
+        // A ROS topic that cannot be declared costs the ROS side only.
+        let ros = self.ros.as_ref().and_then(|cfg| {
+            super::ros::RosPublisher::declare(&self.session, cfg, &self.camera, &frame.view)
+                .inspect_err(|e| {
+                    tracing::warn!(
+                        "camera {}: view {}: no ROS 2 topic: {}",
+                        self.camera,
+                        frame.view,
+                        crate::error::Chain(e)
+                    );
+                })
+                .ok()
+        });
+        let publishing = Publishing {
+            camera: self.camera.clone(),
+            publisher,
+            ros,
+            shm: self.shm.clone(),
+            counts: self.counts.clone(),
+        };
+        Ok(ViewPub {
+            hash: view_hash(&frame.spec),
+            spec: frame.spec.clone(),
+            lane: Lane::start(&frame.view, publishing),
+        })
+    }
+
+    fn view(&mut self, frame: &Arc<ViewFrame>) -> Result<(), SinkError> {
         if !self.views.contains_key(&frame.view) {
-            let key = format!("fovea/{}/view/{}", self.camera, frame.view);
-            let publisher = declare_publisher(
-                &self.session,
-                key,
-                CongestionControl::Drop,
-                true,
-                Encoding::APPLICATION_OCTET_STREAM,
-            )
-            .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
-            // A ROS topic that cannot be declared costs the ROS side only.
-            let ros = self.ros.as_ref().and_then(|cfg| {
-                super::ros::RosPublisher::declare(&self.session, cfg, &self.camera, &frame.view)
-                    .inspect_err(|e| {
-                        tracing::warn!(
-                            "camera {}: view {}: no ROS 2 topic: {}",
-                            self.camera,
-                            frame.view,
-                            crate::error::Chain(e)
-                        );
-                    })
-                    .ok()
-            });
-            self.views.insert(
-                frame.view.clone(),
-                ViewPub {
-                    publisher,
-                    hash: view_hash(&frame.spec),
-                    spec: frame.spec.clone(),
-                    ros,
-                },
-            );
+            let vp = self.declare_view(frame)?;
+            self.views.insert(frame.view.clone(), vp);
         }
         let Some(vp) = self.views.get_mut(&frame.view) else {
             return Ok(());
@@ -614,7 +791,7 @@ impl ZenohSink {
         }
         let img = &frame.image;
         let stride = img.width * img.kind.channels();
-        let Some(pixels) = img.data.get(..stride * img.height) else {
+        if img.data.len() < stride * img.height {
             return Err(SinkError::Other(format!(
                 "view {}: {} bytes for {}×{}",
                 frame.view,
@@ -622,7 +799,7 @@ impl ZenohSink {
                 img.width,
                 img.height
             )));
-        };
+        }
         let header = ViewHeader {
             sequence: frame.sequence,
             timestamp_ns: frame.timestamp_ns,
@@ -650,52 +827,19 @@ impl ZenohSink {
                 },
             );
         }
-        let total = HEADER_LEN + pixels.len();
-        let mut payload: Option<ZBytes> = None;
-        if let Some(shm) = self.shm.as_ref().filter(|_| total >= SHM_MIN_BYTES) {
-            match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
-                Ok(mut buf) if buf.len() == total => {
-                    let (head, rest) = buf.split_at_mut(HEADER_LEN);
-                    header.write(head);
-                    rest.copy_from_slice(pixels);
-                    payload = Some(ZBytes::from(buf));
-                    self.counts.via_shm += 1;
-                }
-                Ok(_) => self.counts.shm_fallbacks += 1,
-                Err(e) => {
-                    self.counts.shm_fallbacks += 1;
-                    if self.counts.shm_fallbacks == 1 {
-                        tracing::warn!(
-                            "camera {}: shared memory full ({e:?}); copying this view",
-                            self.camera
-                        );
-                    }
-                }
-            }
-        }
-        let payload = payload.unwrap_or_else(|| {
-            let mut v = Vec::with_capacity(total);
-            v.extend_from_slice(&header.to_bytes());
-            v.extend_from_slice(pixels);
-            ZBytes::from(v)
+        vp.lane.send(LaneJob {
+            frame: frame.clone(),
+            header,
         });
-        let ros = vp.ros.as_ref().map(|r| r.put(frame));
-        match vp.publisher.put(payload).wait() {
-            Ok(()) => self.counts.views += 1,
-            Err(e) => {
-                let key = vp.publisher.key_expr().to_string();
-                self.put_error(&key, &e);
-            }
-        }
-        if let Some(Err(e)) = ros {
-            let key = format!("ROS 2 topic of view {}", frame.view);
-            self.put_error(&key, &crate::error::Chain(&e));
-        }
         Ok(())
     }
 
     fn status(&mut self, status: &Status) {
-        if let Status::ViewsChanged(_) = status {
+        if let Status::ViewsChanged(change) = status {
+            // A removed view's lane ends (after its last sample); a kept one goes on.
+            for name in &change.removed {
+                self.views.remove(name.as_str());
+            }
             let mut s = lock(&self.state);
             if let Some(next) = s.pending.take() {
                 self.calibration_hash = next.calibration_hash;
@@ -709,7 +853,9 @@ impl ZenohSink {
         let Some(p) = &self.status else { return };
         let body = status_json(status).to_string();
         match p.put(body).wait() {
-            Ok(()) => self.counts.status += 1,
+            Ok(()) => {
+                self.counts.status.fetch_add(1, Ordering::Relaxed);
+            }
             Err(e) => {
                 let key = p.key_expr().to_string();
                 self.put_error(&key, &e);
@@ -724,7 +870,9 @@ impl ZenohSink {
             Err(e) => return tracing::debug!("attention output not encoded: {e}"),
         };
         match p.put(body).wait() {
-            Ok(()) => self.counts.attention += 1,
+            Ok(()) => {
+                self.counts.attention.fetch_add(1, Ordering::Relaxed);
+            }
             Err(e) => {
                 let key = p.key_expr().to_string();
                 self.put_error(&key, &e);
@@ -788,20 +936,22 @@ impl Sink for ZenohSink {
     }
 
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
-        let c = self.counts;
+        // Every lane publishes what it holds before the figures are read.
         self.views.clear();
+        let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        let c = &self.counts;
         Ok(SinkReport {
-            kept: c.views,
+            kept: n(&c.views),
             summary: format!(
                 "zenoh: {} views published on fovea/{}/view/* ({} through shared memory, {} \
                  copied for want of it), {} status and {} attention samples, {} put errors",
-                c.views,
+                n(&c.views),
                 self.camera,
-                c.via_shm,
-                c.shm_fallbacks,
-                c.status,
-                c.attention,
-                c.put_errors
+                n(&c.via_shm),
+                n(&c.shm_fallbacks),
+                n(&c.status),
+                n(&c.attention),
+                n(&c.put_errors)
             ),
         })
     }
