@@ -17,7 +17,9 @@
 //! so they are the only samples that wait for room (Block). The sink consumes from its
 //! own bounded channel: a stalled network fills that channel, whose oldest items are then
 //! dropped and counted in the sink's [`SinkStats`](crate::pipeline::SinkStats); capture
-//! never waits.
+//! never waits. The sink's thread stamps each view's header and hands the sample to the
+//! view's lane, a thread of its own that copies it into shared memory and puts it, so the
+//! views of one frame go out side by side rather than one after another (see `Lane`).
 
 use super::header::{fnv1a64, fourcc_str, Clock, ViewHeader, HEADER_LEN};
 use crate::calib::Calibration;
