@@ -567,10 +567,15 @@ struct Lane {
     thread: Option<std::thread::JoinHandle<()>>,
     /// Publishing on the sink's thread (no lane thread).
     inline: Option<Publishing>,
+    /// Its camera and view, and the counts a lost sample goes into.
+    camera: String,
+    view: String,
+    counts: Arc<Counts>,
 }
 
 impl Lane {
     fn start(view: &str, publishing: Publishing) -> Lane {
+        let (camera, counts) = (publishing.camera.clone(), publishing.counts.clone());
         // One job waits while the lane publishes the one before: a frame's sample, then the
         // next frame's.
         let (tx, rx) = crossbeam_channel::bounded::<LaneJob>(1);
@@ -590,6 +595,9 @@ impl Lane {
                 tx: Some(tx),
                 thread: Some(thread),
                 inline: None,
+                camera,
+                view: view.to_string(),
+                counts,
             },
             Err(e) => {
                 let p = lock(&cell).take();
@@ -604,6 +612,9 @@ impl Lane {
                     tx: None,
                     thread: None,
                     inline: p,
+                    camera,
+                    view: view.to_string(),
+                    counts,
                 }
             }
         }
@@ -611,15 +622,19 @@ impl Lane {
 
     /// Publish `job` (on the lane's thread once the one before it is out).
     fn send(&self, job: LaneJob) {
-        match (&self.tx, &self.inline) {
-            (Some(tx), _) => {
-                if let Err(e) = tx.send(job) {
-                    // The lane's thread is gone (it panicked): nothing to publish with.
-                    tracing::debug!("a view's lane is gone: {e}");
-                }
+        let lost = match (&self.tx, &self.inline) {
+            // Fails only if the lane's thread is gone (it panicked): nothing publishes.
+            (Some(tx), _) => tx.send(job).is_err(),
+            (None, Some(p)) => {
+                p.publish(&job);
+                false
             }
-            (None, Some(p)) => p.publish(&job),
-            (None, None) => {}
+            (None, None) => true,
+        };
+        if lost {
+            let key = format!("fovea/{}/view/{}", self.camera, self.view);
+            self.counts
+                .put_error(&self.camera, &key, &"its publishing thread has ended");
         }
     }
 
