@@ -563,58 +563,43 @@ struct LaneJob {
 /// the oldest end of the sink's own channel, counted in its statistics. A lane whose
 /// thread cannot be started publishes on the sink's thread instead.
 struct Lane {
+    /// The view's publishers, shared with the lane's thread.
+    publishing: Arc<Publishing>,
+    /// The lane's thread and its channel; `None` when it could not be started.
     tx: Option<crossbeam_channel::Sender<LaneJob>>,
     thread: Option<std::thread::JoinHandle<()>>,
-    /// Publishing on the sink's thread (no lane thread).
-    inline: Option<Publishing>,
-    /// Its camera and view, and the counts a lost sample goes into.
-    camera: String,
-    view: String,
-    counts: Arc<Counts>,
 }
 
 impl Lane {
     fn start(view: &str, publishing: Publishing) -> Lane {
-        let (camera, counts) = (publishing.camera.clone(), publishing.counts.clone());
+        let publishing = Arc::new(publishing);
         // One job waits while the lane publishes the one before: a frame's sample, then the
         // next frame's.
         let (tx, rx) = crossbeam_channel::bounded::<LaneJob>(1);
-        // Where the publishers come back from when the thread cannot be started.
-        let cell = Arc::new(Mutex::new(Some(publishing)));
-        let moved = cell.clone();
+        let p = publishing.clone();
         let spawned = std::thread::Builder::new()
             .name(format!("fovea-zv-{view}").chars().take(15).collect())
             .spawn(move || {
-                let Some(p) = lock(&moved).take() else { return };
                 for job in rx.iter() {
                     p.publish(&job);
                 }
             });
         match spawned {
             Ok(thread) => Lane {
+                publishing,
                 tx: Some(tx),
                 thread: Some(thread),
-                inline: None,
-                camera,
-                view: view.to_string(),
-                counts,
             },
             Err(e) => {
-                let p = lock(&cell).take();
-                if let Some(p) = &p {
-                    tracing::warn!(
-                        "camera {}: view {view}: no thread of its own ({e}); publishing it \
-                         from the sink's",
-                        p.camera
-                    );
-                }
+                tracing::warn!(
+                    "camera {}: view {view}: no thread of its own ({e}); publishing it from \
+                     the sink's",
+                    publishing.camera
+                );
                 Lane {
+                    publishing,
                     tx: None,
                     thread: None,
-                    inline: p,
-                    camera,
-                    view: view.to_string(),
-                    counts,
                 }
             }
         }
@@ -622,19 +607,15 @@ impl Lane {
 
     /// Publish `job` (on the lane's thread once the one before it is out).
     fn send(&self, job: LaneJob) {
-        let lost = match (&self.tx, &self.inline) {
-            // Fails only if the lane's thread is gone (it panicked): nothing publishes.
-            (Some(tx), _) => tx.send(job).is_err(),
-            (None, Some(p)) => {
-                p.publish(&job);
-                false
-            }
-            (None, None) => true,
+        let Some(tx) = &self.tx else {
+            return self.publishing.publish(&job);
         };
-        if lost {
-            let key = format!("fovea/{}/view/{}", self.camera, self.view);
-            self.counts
-                .put_error(&self.camera, &key, &"its publishing thread has ended");
+        // Fails only if the lane's thread is gone (it panicked): nothing publishes.
+        if tx.send(job).is_err() {
+            let p = &self.publishing;
+            let key = p.publisher.key_expr().to_string();
+            p.counts
+                .put_error(&p.camera, &key, &"its publishing thread has ended");
         }
     }
 
@@ -817,10 +798,12 @@ impl ZenohSink {
                 img.height
             )));
         }
+        // One lock for the clock the header carries and the view's entry in `info`.
+        let mut state = lock(&self.state);
         let header = ViewHeader {
             sequence: frame.sequence,
             timestamp_ns: frame.timestamp_ns,
-            clock: lock(&self.state).clock,
+            clock: state.clock,
             kind: img.kind,
             arrival_unix_ns: frame.arrival_unix_ns,
             published_unix_ns: frame.published_unix_ns,
@@ -831,19 +814,21 @@ impl ZenohSink {
             view_hash: vp.hash,
             calibration_hash: self.calibration_hash,
         };
-        {
-            let mut s = lock(&self.state);
-            s.seen.insert(
-                frame.view.to_string(),
-                SeenView {
-                    width: header.width,
-                    height: header.height,
-                    stride: header.stride,
-                    format: fourcc_str(img.kind),
-                    last_sequence: frame.sequence,
-                },
-            );
+        let seen = SeenView {
+            width: header.width,
+            height: header.height,
+            stride: header.stride,
+            format: fourcc_str(img.kind),
+            last_sequence: frame.sequence,
+        };
+        // The name is copied once per view, not once per sample.
+        match state.seen.get_mut(&*frame.view) {
+            Some(s) => *s = seen,
+            None => {
+                state.seen.insert(frame.view.to_string(), seen);
+            }
         }
+        drop(state);
         vp.lane.send(LaneJob {
             frame: frame.clone(),
             header,
