@@ -18,6 +18,16 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let camera = args.next().unwrap_or_else(|| "head".into());
     let seconds: f64 = args.next().map_or(Ok(10.0), |s| s.parse())?;
 
+    // On the daemon's host a sample reaches the callback through fewer threads with
+    // fovea's advised runtime (see the README); Zenoh reads it when the first session
+    // opens. No other thread runs yet.
+    if std::env::var_os(fovea::net::RUNTIME_ENV).is_none() {
+        std::env::set_var(
+            fovea::net::RUNTIME_ENV,
+            fovea::net::LOCAL_SUBSCRIBER_RUNTIME,
+        );
+    }
+
     // A peer that connects to the daemon and listens nowhere, with no scouting.
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"")?;

@@ -472,6 +472,14 @@ fn bench_net_measures_subscribers_in_other_processes() {
     for r in runs {
         assert_eq!(r["placement"], "out", "{r}");
         assert_eq!(r["fps_target"], 30.0, "{r}");
+        // The children ran with the runtime the README advises (they fail if Zenoh
+        // does not take it).
+        assert_eq!(r["link"], "tcp", "{r}");
+        assert_eq!(
+            r["subscriber_runtime"],
+            fovea::net::LOCAL_SUBSCRIBER_RUNTIME,
+            "{r}"
+        );
         let published = r["views_published"].as_u64().unwrap();
         let received = r["views_received"].as_u64().unwrap();
         assert!(published >= 20 * 5, "{r}");
@@ -481,6 +489,42 @@ fn bench_net_measures_subscribers_in_other_processes() {
             assert!(r[k].as_f64().is_some_and(|v| v >= 0.0), "{k}: {r}");
         }
     }
+}
+
+/// The bench's other link and runtime: subscribers over a Unix socket, with Zenoh's
+/// default runtime.
+#[test]
+fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
+    let runs = fovea()
+        .args([
+            "bench",
+            "net",
+            "--frames",
+            "10",
+            "--sizes",
+            "640x480",
+            "--outputs",
+            "grey",
+            "--transports",
+            "shm",
+            "--placement",
+            "in",
+            "--subscribers",
+            "1",
+            "--link",
+            "unix",
+            "--subscriber-runtime",
+            "zenoh",
+            "--json",
+        ])
+        .timeout(Duration::from_secs(300))
+        .ok_json();
+    let runs = runs.as_array().expect("a list of runs");
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    let r = &runs[0];
+    assert_eq!(r["link"], "unix", "{r}");
+    assert!(r["subscriber_runtime"].is_null(), "{r}");
+    assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
 }
 
 /// A view of `name`, frame `sequence`, its first byte the sequence (so the subscriber can

@@ -27,7 +27,7 @@ use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
 use fovea::net::{
     loopback_locator, subscriber_config, tune_publisher, Clock, NetCamera, PublishOptions,
-    ViewHeader,
+    ViewHeader, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV,
 };
 use fovea::pipeline::{Event, Pipeline};
 use fovea::remap::PixelKind;
@@ -88,6 +88,16 @@ pub struct NetArgs {
     /// The same for every subscriber's session.
     #[arg(long = "subscriber-zenoh")]
     subscriber_zenoh: Vec<String>,
+    /// The link the Zenoh subscribers connect over: `tcp` (127.0.0.1) or `unix` (a Unix
+    /// socket in the temporary directory).
+    #[arg(long, default_value = "tcp")]
+    link: String,
+    /// The Zenoh runtime of the subscribers, over `ZENOH_RUNTIME`: `local`
+    /// (fovea::net::LOCAL_SUBSCRIBER_RUNTIME, what the README advises a client on the
+    /// daemon's host) or `zenoh` (Zenoh's defaults). It is this process's runtime too, so
+    /// the publisher's for `--placement in`.
+    #[arg(long, default_value = "local")]
+    subscriber_runtime: String,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -162,6 +172,10 @@ struct Run {
     cpu_us_per_view: f64,
     /// Load average (1 min) at the start.
     load: f64,
+    /// The subscribers' link (`tcp`, `unix`) and Zenoh runtime (`ZENOH_RUNTIME`; `None`:
+    /// Zenoh's defaults).
+    link: String,
+    subscriber_runtime: Option<String>,
 }
 
 fn loadavg() -> f64 {
@@ -473,8 +487,18 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         }
         Transport::Tcp | Transport::Shm => {
             let shm = case.transport == Transport::Shm;
+            let listen = if args.link == "unix" {
+                let path = std::env::temp_dir().join(format!(
+                    "fovea-bench-net-{}-{}.sock",
+                    std::process::id(),
+                    unix_now_ns()
+                ));
+                format!("unixsock-stream/{}", path.display())
+            } else {
+                "tcp/127.0.0.1:0".to_string()
+            };
             let net = NetConfig {
-                listen: vec!["tcp/127.0.0.1:0".into()],
+                listen: vec![listen.clone()],
                 ..NetConfig::default()
             };
             let mut config = net.zenoh_config()?;
@@ -489,8 +513,12 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             let session = zenoh::open(config)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("the publisher's session: {e}"))?;
-            let endpoint = loopback_locator(&session)
-                .context("the publisher's session has no loopback locator")?;
+            let endpoint = if args.link == "unix" {
+                listen
+            } else {
+                loopback_locator(&session)
+                    .context("the publisher's session has no loopback locator")?
+            };
             let camera = NetCamera::declare(
                 &session,
                 "bench",
@@ -612,6 +640,8 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         whole_wire_ms_p50: percentile(&s.whole_wire_ms, 0.5),
         cpu_us_per_view: (cpu + s.cpu_s) * 1e6 / s.received.max(1) as f64,
         load,
+        link: args.link.clone(),
+        subscriber_runtime: std::env::var(RUNTIME_ENV).ok(),
     })
 }
 
@@ -636,6 +666,22 @@ pub fn run(args: NetArgs) -> Result<()> {
         return run_child(endpoint, &args);
     }
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
+    anyhow::ensure!(
+        ["tcp", "unix"].contains(&args.link.as_str()),
+        "--link: {:?}: expected tcp, unix",
+        args.link
+    );
+    let runtime = match args.subscriber_runtime.as_str() {
+        "local" => Some(LOCAL_SUBSCRIBER_RUNTIME),
+        "zenoh" => None,
+        other => anyhow::bail!("--subscriber-runtime: {other:?}: expected local, zenoh"),
+    };
+    // Zenoh reads it when this process's first session opens (below), and the child
+    // subscribers inherit it. No other thread runs yet.
+    match runtime {
+        Some(r) => std::env::set_var(RUNTIME_ENV, r),
+        None => std::env::remove_var(RUNTIME_ENV),
+    }
     anyhow::ensure!(
         (1..=16).contains(&args.subscribers),
         "--subscribers must be 1 to 16"
@@ -785,9 +831,17 @@ pub fn run(args: NetArgs) -> Result<()> {
          frames a run, {pace}, {views_line}; latency from the pipeline's publication to a \
          subscriber's callback; lost = published × subscribers − received, (sink) = those \
          the sink's channel dropped; whole split into (publication → the sink's send, the \
-         send → receive) p50\n{}{losses}",
+         send → receive) p50; Zenoh subscribers over {}, runtime {}\n{}{losses}",
         args.subscribers,
         args.frames,
+        if args.link == "unix" {
+            "a Unix socket"
+        } else {
+            "127.0.0.1 (TCP)"
+        },
+        runtime.map_or("Zenoh's defaults".to_string(), |r| format!(
+            "{RUNTIME_ENV}={r}"
+        )),
         table(&rows)
     ))
 }

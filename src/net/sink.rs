@@ -178,6 +178,7 @@ pub fn tune_publisher(config: &mut zenoh::Config) -> Result<(), NetError> {
 /// [`NetConfig::zenoh_config`](super::config::NetConfig::zenoh_config), whose security
 /// settings it keeps), with the transmit settings of [`tune_publisher`].
 pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
+    check_runtime_env()?;
     tune_publisher(&mut config)?;
     zenoh::open(config)
         .wait()
@@ -186,8 +187,11 @@ pub fn open_session(mut config: zenoh::Config) -> Result<Session, NetError> {
 
 /// A subscriber's configuration on the daemon's host: peer mode, connected to
 /// `endpoint` only, listening nowhere, no scouting; shared memory on or off. (What the
-/// benchmark, the tests and any local Rust client use; a remote one adds its TLS.)
+/// benchmark, the tests and any local Rust client use; a remote one adds its TLS.) Such
+/// a client gets its samples sooner with [`LOCAL_SUBSCRIBER_RUNTIME`] in its environment.
+/// Fails on a `ZENOH_RUNTIME` setting Zenoh would panic on.
 pub fn subscriber_config(endpoint: &str, shm: bool) -> Result<zenoh::Config, NetError> {
+    check_runtime_env()?;
     let mut c = zenoh::Config::default();
     let connect = format!("[\"{endpoint}\"]");
     for (key, value) in [
@@ -205,6 +209,90 @@ pub fn subscriber_config(endpoint: &str, shm: bool) -> Result<zenoh::Config, Net
             .map_err(|e| NetError::Session(format!("{key}: {e}")))?;
     }
     Ok(c)
+}
+
+/// The Zenoh runtime a subscriber on the daemon's host should run with, as the value of
+/// [`ZENOH_RUNTIME`](RUNTIME_ENV) in its environment (Zenoh reads it once per process,
+/// when its first session opens): its receive tasks handed over to the thread that reads
+/// the sockets.
+///
+/// With Zenoh's defaults a sample crosses three threads in the subscriber before its
+/// callback runs: the `net` runtime's thread sees the socket ready and wakes a task of
+/// the `rx` runtime, whose worker wakes its sibling. On two cores that are rendering the
+/// frame's other views, every such wake waits for a core. Measured at 30 fps, the default
+/// views through shared memory to 4 subscribers, Rgb8 (`fovea bench net --transports shm
+/// --outputs rgb8`, alternated runs, benches/results/idle-2026-12-24.txt): the 512×512
+/// view's p50 went from 0.30–0.54 ms (3 of 24 cases above 0.5) to 0.22–0.47 ms (none).
+pub const LOCAL_SUBSCRIBER_RUNTIME: &str = "(rx: (handover: net))";
+
+/// The environment variable Zenoh reads its runtime's threads from.
+pub const RUNTIME_ENV: &str = "ZENOH_RUNTIME";
+
+/// Zenoh's runtime parameters as `ZENOH_RUNTIME` spells them (zenoh-runtime 1.10's
+/// `RuntimeParam` per runtime, parsed with the same RON version), to refuse a bad value
+/// with an error: Zenoh itself panics on one when the first session opens.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RuntimeParams {
+    app: Option<RuntimeParam>,
+    acc: Option<RuntimeParam>,
+    tx: Option<RuntimeParam>,
+    rx: Option<RuntimeParam>,
+    net: Option<RuntimeParam>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // Read by Zenoh; parsed here only to check them.
+struct RuntimeParam {
+    worker_threads: Option<usize>,
+    max_blocking_threads: Option<usize>,
+    handover: Option<RuntimeName>,
+}
+
+#[derive(Deserialize)]
+#[serde(rename_all = "lowercase")]
+enum RuntimeName {
+    App,
+    Acc,
+    Tx,
+    Rx,
+    Net,
+}
+
+/// What is wrong with `value` as a `ZENOH_RUNTIME` setting, if anything.
+pub fn runtime_problem(value: &str) -> Option<String> {
+    // Zenoh's own options: `Some` implied, as in `(rx: (handover: net))`.
+    let options =
+        ron::Options::default().with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME);
+    let params: RuntimeParams = match options.from_str(value) {
+        Ok(p) => p,
+        Err(e) => return Some(e.to_string()),
+    };
+    let all = [params.app, params.acc, params.tx, params.rx, params.net];
+    for p in all.iter().flatten() {
+        if p.worker_threads == Some(0) || p.max_blocking_threads == Some(0) {
+            return Some("a runtime needs at least one thread".into());
+        }
+    }
+    None
+}
+
+/// Refuse a `ZENOH_RUNTIME` in this process's environment that Zenoh would panic on.
+fn check_runtime_env() -> Result<(), NetError> {
+    match std::env::var(RUNTIME_ENV) {
+        Ok(v) => match runtime_problem(&v) {
+            Some(p) => Err(NetError::Session(format!(
+                "environment variable {RUNTIME_ENV}={v:?}: {p} (expected e.g. \
+                 {LOCAL_SUBSCRIBER_RUNTIME:?})"
+            ))),
+            None => Ok(()),
+        },
+        Err(std::env::VarError::NotPresent) => Ok(()),
+        Err(e) => Err(NetError::Session(format!(
+            "environment variable {RUNTIME_ENV}: {e}"
+        ))),
+    }
 }
 
 /// The `tcp/127.0.0.1:PORT` locator a session listens on (the port Zenoh chose for a
@@ -965,6 +1053,32 @@ mod tests {
 
     fn get(config: &zenoh::Config, key: &str) -> String {
         config.get_json(key).unwrap_or_else(|e| format!("<{e}>"))
+    }
+
+    /// The runtime advised to local clients parses, and so do Zenoh's own documented
+    /// example and every runtime name; what Zenoh would panic on does not.
+    #[test]
+    fn zenoh_runtime_settings_are_checked_before_zenoh_reads_them() {
+        assert_eq!(runtime_problem(LOCAL_SUBSCRIBER_RUNTIME), None);
+        let zenoh_example = "(\n  rx: (handover: app),\n  acc: (handover: app),\n  \
+                             app: (worker_threads: 2),\n  tx: (max_blocking_threads: 1)\n)";
+        assert_eq!(runtime_problem(zenoh_example), None);
+        for name in ["app", "acc", "tx", "rx", "net"] {
+            assert_eq!(runtime_problem(&format!("({name}: (handover: net))")), None);
+        }
+        assert_eq!(runtime_problem("()"), None);
+        for bad in [
+            "",
+            "rx",
+            "(rx: (handover: gpu))",
+            "(rx: (threads: 2))",
+            "(video: (worker_threads: 2))",
+            "(rx: (worker_threads: 0))",
+            "(tx: (max_blocking_threads: 0))",
+            "(rx: (worker_threads: -1))",
+        ] {
+            assert!(runtime_problem(bad).is_some(), "{bad:?} accepted");
+        }
     }
 
     /// The daemon's session queues a frame's views for every peer (16 batches of the Data
