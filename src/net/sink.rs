@@ -221,8 +221,8 @@ pub fn subscriber_config(endpoint: &str, shm: bool) -> Result<zenoh::Config, Net
 /// the `rx` runtime, whose worker wakes its sibling. On two cores that are rendering the
 /// frame's other views, every such wake waits for a core. Measured at 30 fps, the default
 /// views through shared memory to 4 subscribers, Rgb8 (`fovea bench net --transports shm
-/// --outputs rgb8`, alternated runs, benches/results/idle-2026-12-24.txt): the 512×512
-/// view's p50 went from 0.30–0.54 ms (3 of 24 cases above 0.5) to 0.22–0.47 ms (none).
+/// --outputs rgb8`, alternated runs, 36 cases each, benches/results/idle-2026-12-24.txt):
+/// the 512×512 view's p50 median 0.37 → 0.33 ms, cases above 0.5 ms 7 → 3.
 pub const LOCAL_SUBSCRIBER_RUNTIME: &str = "(rx: (handover: net))";
 
 /// The environment variable Zenoh reads its runtime's threads from.
