@@ -22,7 +22,7 @@
 use super::run_cmd::{data_file, DEFAULT_CALIBRATION};
 use super::{header, print_json, print_out, table};
 use anyhow::{Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
 use fovea::net::{
@@ -88,16 +88,13 @@ pub struct NetArgs {
     /// The same for every subscriber's session.
     #[arg(long = "subscriber-zenoh")]
     subscriber_zenoh: Vec<String>,
-    /// The link the Zenoh subscribers connect over: `tcp` (127.0.0.1) or `unix` (a Unix
-    /// socket in the temporary directory).
-    #[arg(long, default_value = "tcp")]
-    link: String,
-    /// The Zenoh runtime of the subscribers, over `ZENOH_RUNTIME`: `local`
-    /// (fovea::net::LOCAL_SUBSCRIBER_RUNTIME, what the README advises a client on the
-    /// daemon's host) or `zenoh` (Zenoh's defaults). It is this process's runtime too, so
-    /// the publisher's for `--placement in`.
-    #[arg(long, default_value = "local")]
-    subscriber_runtime: String,
+    /// The link the Zenoh subscribers connect over.
+    #[arg(long, value_enum, default_value_t = Link::Tcp)]
+    link: Link,
+    /// The Zenoh runtime of the subscribers, over `ZENOH_RUNTIME`. It is this process's
+    /// runtime too, so the publisher's for `--placement in`.
+    #[arg(long, value_enum, default_value_t = SubscriberRuntime::Local)]
+    subscriber_runtime: SubscriberRuntime,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -108,6 +105,26 @@ pub struct NetArgs {
     /// Internal: that subscriber has shared memory on.
     #[arg(long, hide = true)]
     subscriber_shm: bool,
+}
+
+/// How the Zenoh subscribers reach the publisher.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, ValueEnum)]
+#[serde(rename_all = "lowercase")]
+enum Link {
+    /// 127.0.0.1.
+    Tcp,
+    /// A Unix socket in the temporary directory.
+    Unix,
+}
+
+/// The subscribers' Zenoh runtime.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SubscriberRuntime {
+    /// fovea::net::LOCAL_SUBSCRIBER_RUNTIME, what the README advises a client on the
+    /// daemon's host.
+    Local,
+    /// Zenoh's defaults.
+    Zenoh,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -174,7 +191,7 @@ struct Run {
     load: f64,
     /// The subscribers' link (`tcp`, `unix`) and Zenoh runtime (`ZENOH_RUNTIME`; `None`:
     /// Zenoh's defaults).
-    link: String,
+    link: Link,
     subscriber_runtime: Option<String>,
 }
 
@@ -487,7 +504,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         }
         Transport::Tcp | Transport::Shm => {
             let shm = case.transport == Transport::Shm;
-            let listen = if args.link == "unix" {
+            let listen = if args.link == Link::Unix {
                 let path = std::env::temp_dir().join(format!(
                     "fovea-bench-net-{}-{}.sock",
                     std::process::id(),
@@ -513,7 +530,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             let session = zenoh::open(config)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("the publisher's session: {e}"))?;
-            let endpoint = if args.link == "unix" {
+            let endpoint = if args.link == Link::Unix {
                 listen
             } else {
                 loopback_locator(&session)
@@ -640,7 +657,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         whole_wire_ms_p50: percentile(&s.whole_wire_ms, 0.5),
         cpu_us_per_view: (cpu + s.cpu_s) * 1e6 / s.received.max(1) as f64,
         load,
-        link: args.link.clone(),
+        link: args.link,
         subscriber_runtime: std::env::var(RUNTIME_ENV).ok(),
     })
 }
@@ -666,15 +683,9 @@ pub fn run(args: NetArgs) -> Result<()> {
         return run_child(endpoint, &args);
     }
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
-    anyhow::ensure!(
-        ["tcp", "unix"].contains(&args.link.as_str()),
-        "--link: {:?}: expected tcp, unix",
-        args.link
-    );
-    let runtime = match args.subscriber_runtime.as_str() {
-        "local" => Some(LOCAL_SUBSCRIBER_RUNTIME),
-        "zenoh" => None,
-        other => anyhow::bail!("--subscriber-runtime: {other:?}: expected local, zenoh"),
+    let runtime = match args.subscriber_runtime {
+        SubscriberRuntime::Local => Some(LOCAL_SUBSCRIBER_RUNTIME),
+        SubscriberRuntime::Zenoh => None,
     };
     // Zenoh reads it when this process's first session opens (below), and the child
     // subscribers inherit it. No other thread runs yet.
@@ -834,7 +845,7 @@ pub fn run(args: NetArgs) -> Result<()> {
          send → receive) p50; Zenoh subscribers over {}, runtime {}\n{}{losses}",
         args.subscribers,
         args.frames,
-        if args.link == "unix" {
+        if args.link == Link::Unix {
             "a Unix socket"
         } else {
             "127.0.0.1 (TCP)"
