@@ -247,12 +247,13 @@ struct RuntimeParams {
 struct RuntimeParam {
     worker_threads: Option<usize>,
     max_blocking_threads: Option<usize>,
-    handover: Option<RuntimeName>,
+    handover: Option<ZRuntime>,
 }
 
+/// Zenoh's name of a runtime (and RON's in an error: "… in enum `ZRuntime`").
 #[derive(Deserialize)]
 #[serde(rename_all = "lowercase")]
-enum RuntimeName {
+enum ZRuntime {
     App,
     Acc,
     Tx,
