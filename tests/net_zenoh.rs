@@ -138,6 +138,20 @@ fn info(session: &zenoh::Session, camera: &str) -> serde_json::Value {
     serde_json::from_slice(&sample.payload().to_bytes()).unwrap()
 }
 
+/// Camera `name` on `session`: the test calibration, `views`, a synthetic clock and a
+/// shared-memory pool of `shm_mb` MiB (0: off).
+fn camera(session: &zenoh::Session, name: &str, views: &ViewConfig, shm_mb: u32) -> NetCamera {
+    NetCamera::declare(
+        session,
+        name,
+        &calibration(),
+        views,
+        Clock::Synthetic,
+        options(shm_mb),
+    )
+    .unwrap()
+}
+
 fn options(shm_mb: u32) -> PublishOptions {
     PublishOptions {
         shared_memory_mb: shm_mb,
@@ -148,16 +162,7 @@ fn options(shm_mb: u32) -> PublishOptions {
 #[test]
 fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
     let (session, endpoint) = publisher_session(false);
-    let calib = calibration();
-    let net = NetCamera::declare(
-        &session,
-        "cam",
-        &calib,
-        &views(),
-        Clock::Synthetic,
-        options(0),
-    )
-    .unwrap();
+    let net = camera(&session, "cam", &views(), 0);
     let pipeline = start(&net, views(), "GREY:320x240@100", Duration::from_millis(10));
     let before = wait_frames(&pipeline, 5);
 
@@ -224,15 +229,7 @@ fn a_late_joiner_gets_the_next_frame_and_an_info_reply_that_describes_it() {
 #[test]
 fn a_subscriber_that_never_reads_loses_samples_and_never_stalls_the_pipeline() {
     let (session, endpoint) = publisher_session(false);
-    let net = NetCamera::declare(
-        &session,
-        "cam",
-        &calibration(),
-        &views(),
-        Clock::Synthetic,
-        options(0),
-    )
-    .unwrap();
+    let net = camera(&session, "cam", &views(), 0);
     // A subscriber whose callback blocks at its first sample until the test ends: the
     // session's reading stops, the TCP window fills, the publisher's queue fills.
     let stuck = client(&endpoint, false);
@@ -313,15 +310,7 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
     let (session, endpoint) = publisher_session(true);
     let big: ViewConfig =
         ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
-    let net = NetCamera::declare(
-        &session,
-        "cam",
-        &calibration(),
-        &big,
-        Clock::Synthetic,
-        options(8),
-    )
-    .unwrap();
+    let net = camera(&session, "cam", &big, 8);
     let reader = client(&endpoint, true);
     let sub = reader
         .declare_subscriber("fovea/cam/view/fovea")
@@ -363,15 +352,7 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
 #[test]
 fn status_and_statistics_arrive_as_json() {
     let (session, endpoint) = publisher_session(false);
-    let net = NetCamera::declare(
-        &session,
-        "cam",
-        &calibration(),
-        &views(),
-        Clock::Synthetic,
-        options(0),
-    )
-    .unwrap();
+    let net = camera(&session, "cam", &views(), 0);
     let reader = client(&endpoint, false);
     let status = reader
         .declare_subscriber("fovea/cam/status")
@@ -404,16 +385,7 @@ fn status_and_statistics_arrive_as_json() {
 #[test]
 fn with_ros_the_sink_also_publishes_each_view_as_a_ros_image() {
     let (session, endpoint) = publisher_session(false);
-    let calib = calibration();
-    let mut net = NetCamera::declare(
-        &session,
-        "cam",
-        &calib,
-        &views(),
-        Clock::Synthetic,
-        options(0),
-    )
-    .unwrap();
+    let mut net = camera(&session, "cam", &views(), 0);
     let ros = fovea::net::ros::RosConfig::default();
     let key = fovea::net::ros::topic_key(
         ros.domain_id,
@@ -558,15 +530,7 @@ fn every_view_of_every_frame_arrives_in_order_from_its_own_lane() {
     use std::sync::Mutex;
     let (session, endpoint) = publisher_session(true);
     let config = views();
-    let net = NetCamera::declare(
-        &session,
-        "lanes",
-        &calibration(),
-        &config,
-        Clock::Synthetic,
-        options(8),
-    )
-    .unwrap();
+    let net = camera(&session, "lanes", &config, 8);
     let reader = client(&endpoint, true);
     let got: Arc<Mutex<BTreeMap<String, Vec<u64>>>> = Arc::default();
     let g = got.clone();

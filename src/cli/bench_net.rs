@@ -127,6 +127,16 @@ enum SubscriberRuntime {
     Zenoh,
 }
 
+impl SubscriberRuntime {
+    /// Its `ZENOH_RUNTIME` value (`None`: the variable unset).
+    fn value(self) -> Option<&'static str> {
+        match self {
+            SubscriberRuntime::Local => Some(LOCAL_SUBSCRIBER_RUNTIME),
+            SubscriberRuntime::Zenoh => None,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 enum Transport {
@@ -658,7 +668,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         cpu_us_per_view: (cpu + s.cpu_s) * 1e6 / s.received.max(1) as f64,
         load,
         link: args.link,
-        subscriber_runtime: std::env::var(RUNTIME_ENV).ok(),
+        subscriber_runtime: args.subscriber_runtime.value().map(String::from),
     })
 }
 
@@ -683,10 +693,7 @@ pub fn run(args: NetArgs) -> Result<()> {
         return run_child(endpoint, &args);
     }
     anyhow::ensure!(args.frames > 0, "--frames must be at least 1");
-    let runtime = match args.subscriber_runtime {
-        SubscriberRuntime::Local => Some(LOCAL_SUBSCRIBER_RUNTIME),
-        SubscriberRuntime::Zenoh => None,
-    };
+    let runtime = args.subscriber_runtime.value();
     // Zenoh reads it when this process's first session opens (below), and the child
     // subscribers inherit it. No other thread runs yet.
     match runtime {
