@@ -349,6 +349,132 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
     );
 }
 
+/// The 256×256 GREY `fovea` view of the first `n` frames of `spec`, rendered by a
+/// pipeline without sinks (into its heap), by sequence.
+fn heap_views(spec: &str, n: usize) -> std::collections::HashMap<u64, Vec<u8>> {
+    let big: ViewConfig =
+        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
+    let spec = spec.to_string();
+    let pipeline = Pipeline::builder()
+        .source_factory(
+            "pattern",
+            Box::new(move || Ok(pattern(&spec, Duration::from_millis(10)))),
+        )
+        .calibration(calibration())
+        .views(big)
+        .start()
+        .unwrap();
+    let sub = pipeline.subscribe(None, 256);
+    let mut out = std::collections::HashMap::new();
+    let deadline = Instant::now() + WAIT;
+    while out.len() < n && Instant::now() < deadline {
+        if let Some(fovea::pipeline::Event::Frame(f)) = sub.recv_timeout(Duration::from_millis(200))
+        {
+            assert!(f.image.data.lent().is_none(), "no sink lends buffers here");
+            out.insert(f.sequence, f.image.data.to_vec());
+        }
+    }
+    pipeline.stop();
+    out
+}
+
+#[test]
+fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_stay_intact() {
+    // A 1 MiB pool: half of it (7 buffers of this 64 KiB view) is lent to the pipeline.
+    let (session, endpoint) = publisher_session(true);
+    let big: ViewConfig =
+        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
+    let net = camera(&session, "cam", &big, 1);
+    let reader = client(&endpoint, true);
+    let sub = reader
+        .declare_subscriber("fovea/cam/view/fovea")
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let spec = "GREY:320x240@100";
+    let pipeline = start(&net, big, spec, Duration::from_millis(10));
+    // Read 24 samples and let them go, hold the next 12 (more than the lent buffers) with
+    // a copy of each as it came, read 16 more.
+    let mut held = Vec::new();
+    let mut seen = Vec::new();
+    let deadline = Instant::now() + WAIT;
+    while seen.len() < 52 && Instant::now() < deadline {
+        let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(200)) else {
+            continue;
+        };
+        let bytes = sample.payload().to_bytes().to_vec();
+        let (h, pixels) = ViewHeader::read(&bytes).unwrap();
+        assert_eq!((h.width, h.height, pixels.len()), (256, 256, 65536));
+        seen.push((
+            h.sequence,
+            pixels.to_vec(),
+            sample.payload().as_shm().is_some(),
+        ));
+        if (25..=36).contains(&seen.len()) {
+            held.push((sample, bytes));
+        }
+    }
+    let stats = pipeline.stop();
+    assert_eq!(
+        seen.len(),
+        52,
+        "52 samples within the wait: {}",
+        stats.line()
+    );
+    // What a subscriber holds is never written over: the pipeline rendered the next
+    // frames elsewhere.
+    for (sample, at_arrival) in &held {
+        let now = sample.payload().to_bytes();
+        assert!(
+            now.as_ref() == at_arrival.as_slice(),
+            "held sample of frame {} changed",
+            ViewHeader::read(at_arrival).unwrap().0.sequence
+        );
+    }
+    let summary = stats
+        .sinks
+        .iter()
+        .find(|s| s.name == "zenoh")
+        .and_then(|s| s.report.clone())
+        .unwrap()
+        .summary;
+    let figure = |after: &str| -> u64 {
+        let rest = &summary[summary
+            .find(after)
+            .unwrap_or_else(|| panic!("{after:?} in {summary}"))
+            + after.len()..];
+        rest.split(|c: char| !c.is_ascii_digit())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let in_place = figure("through shared memory, ");
+    let lent = figure("rendered in (");
+    assert!(in_place >= 20, "most samples sent as rendered: {summary}");
+    assert!(
+        (1..=7).contains(&lent),
+        "at most half the 1 MiB pool lent: {summary}"
+    );
+    assert!(
+        seen.iter().all(|s| s.2),
+        "every sample came through shared memory (lent, or copied into the pool): {summary}"
+    );
+    // And the pixels are the view's, as a pipeline rendering into its heap makes them.
+    let heap = heap_views(spec, 80);
+    let mut compared = 0;
+    for (seq, pixels, _) in &seen {
+        if let Some(expected) = heap.get(seq) {
+            assert!(
+                pixels == expected,
+                "frame {seq}: pixels differ from the heap render"
+            );
+            compared += 1;
+        }
+    }
+    assert!(compared >= 40, "{compared} frames compared");
+}
+
 #[test]
 fn status_and_statistics_arrive_as_json() {
     let (session, endpoint) = publisher_session(false);

@@ -245,8 +245,8 @@ fn empty_tiny_and_huge_sizes_are_typed_errors_not_panics() {
     let lut = Lut::build(4, 1, 1, 1, wild).unwrap();
     for interp in KERNELS {
         assert_eq!(
-            remap(&src, &lut, &wild, interp, [5; 3]).data,
-            vec![5; 4],
+            *remap(&src, &lut, &wild, interp, [5; 3]).data,
+            [5u8; 4],
             "{interp}"
         );
     }

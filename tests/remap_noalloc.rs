@@ -178,7 +178,7 @@ fn the_processing_loop_allocates_nothing_per_frame_once_warm() {
     let made = Arc::new(AtomicU64::new(0));
     let source = Endless {
         stream: StreamInfo::new("endless", FrameFormat::packed(FourCc::GREY, w, h)),
-        bytes: frame.data.clone(),
+        bytes: frame.data.to_vec(),
         next: 0,
         stats: SourceStats::default(),
         made: made.clone(),

@@ -101,7 +101,7 @@ pub(super) fn time_remap(
             let theirs = dst.data_bytes().map_err(cv)?;
             theirs
                 .iter()
-                .zip(&ours_f32.data)
+                .zip(ours_f32.data.iter())
                 .map(|(a, b)| a.abs_diff(*b))
                 .max()
         } else {

@@ -196,7 +196,7 @@ fn gather(args: &CalibrateArgs, board: &Chessboard) -> Result<Gathered> {
                     name,
                     width: img.width,
                     height: img.height,
-                    gray: img.data,
+                    gray: img.data.into_vec(),
                 },
                 &mut views,
             )?;

@@ -8,12 +8,15 @@
 //! - [`header`]: the versioned little-endian header in front of each view's pixels.
 //! - [`sink`]: [`NetCamera`] (a camera's `info` queryable and statistics) and
 //!   [`ZenohSink`], the pipeline sink that publishes views, status and attention.
+//! - `shm`: the shared-memory buffers the sink lends the pipeline, so a view is rendered
+//!   where it is published from (no copy to a subscriber on the host).
 //! - [`ros`]: the CDR encoding of `sensor_msgs/msg/Image` and rmw_zenoh's key expressions
 //!   and liveliness tokens.
 
 pub mod config;
 pub mod header;
 pub mod ros;
+mod shm;
 pub mod sink;
 
 pub use header::{Clock, HeaderError, ViewHeader};

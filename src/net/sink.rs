@@ -22,11 +22,13 @@
 //! views of one frame go out side by side rather than one after another (see `Lane`).
 
 use super::header::{fnv1a64, fourcc_str, Clock, ViewHeader, HEADER_LEN};
+use super::shm::ShmLender;
 use crate::calib::Calibration;
 use crate::pipeline::{
     AttentionOutput, Sink, SinkError, SinkInput, SinkItem, SinkReport, Stats, Status, ViewFilter,
     ViewFrame,
 };
+use crate::remap::PixelAllocator;
 use crate::source::{SourceSpec, StreamInfo};
 use crate::view::{ViewConfig, ViewSpec};
 use serde::Deserialize;
@@ -549,6 +551,12 @@ impl NetCamera {
             options: self.options.clone(),
             state: self.state.clone(),
             shm: self.shm.clone(),
+            // Half the pool lent to the pipeline (views rendered in place), half for the
+            // copies of the others.
+            lender: self.shm.as_ref().map(|p| {
+                let pool = self.options.shared_memory_mb as usize * (1 << 20);
+                Arc::new(ShmLender::new(p.clone(), pool / 2))
+            }),
             views: HashMap::new(),
             status: None,
             attention: None,
@@ -602,6 +610,8 @@ impl NetCamera {
 struct Counts {
     views: AtomicU64,
     via_shm: AtomicU64,
+    /// Of those, samples sent from the very buffer the view was rendered into.
+    zero_copy: AtomicU64,
     shm_fallbacks: AtomicU64,
     put_errors: AtomicU64,
     status: AtomicU64,
@@ -633,6 +643,8 @@ struct Publishing {
     publisher: Publisher<'static>,
     ros: Option<super::ros::RosPublisher>,
     shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
+    /// The identity of the sink's lender, whose buffers are published as they are.
+    lender: Option<u64>,
     counts: Arc<Counts>,
 }
 
@@ -735,8 +747,18 @@ impl Publishing {
             return;
         };
         let total = HEADER_LEN + pixels.len();
-        let mut payload: Option<ZBytes> = None;
-        if let Some(shm) = self.shm.as_ref().filter(|_| total >= SHM_MIN_BYTES) {
+        let mut payload: Option<ZBytes> = self
+            .lender
+            .and_then(|id| super::shm::lent_payload(&frame.image.data, id, header));
+        if payload.is_some() {
+            self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
+            self.counts.zero_copy.fetch_add(1, Ordering::Relaxed);
+        }
+        if let Some(shm) = self
+            .shm
+            .as_ref()
+            .filter(|_| payload.is_none() && total >= SHM_MIN_BYTES)
+        {
             match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
                 Ok(mut buf) if buf.len() == total => {
                     let (head, rest) = buf.split_at_mut(HEADER_LEN);
@@ -790,6 +812,8 @@ pub struct ZenohSink {
     options: PublishOptions,
     state: Shared,
     shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
+    /// Lends the pipeline shared-memory buffers to render the views into.
+    lender: Option<Arc<ShmLender>>,
     views: HashMap<Arc<str>, ViewPub>,
     status: Option<Publisher<'static>>,
     attention: Option<Publisher<'static>>,
@@ -855,6 +879,7 @@ impl ZenohSink {
             publisher,
             ros,
             shm: self.shm.clone(),
+            lender: self.lender.as_ref().map(|l| l.id()),
             counts: self.counts.clone(),
         };
         Ok(ViewPub {
@@ -990,6 +1015,10 @@ impl Sink for ZenohSink {
         }
     }
 
+    fn pixel_allocator(&self) -> Option<Arc<dyn PixelAllocator>> {
+        self.lender.clone().map(|l| l as Arc<dyn PixelAllocator>)
+    }
+
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
         let declare = |key: String, cc, express| {
             declare_publisher(&self.session, key, cc, express, Encoding::APPLICATION_JSON)
@@ -1035,10 +1064,13 @@ impl Sink for ZenohSink {
             kept: n(&c.views),
             summary: format!(
                 "zenoh: {} views published on fovea/{}/view/* ({} through shared memory, {} \
-                 copied for want of it), {} status and {} attention samples, {} put errors",
+                 of them from the buffer they were rendered in ({} lent), {} copied for want of \
+                 it), {} status and {} attention samples, {} put errors",
                 n(&c.views),
                 self.camera,
                 n(&c.via_shm),
+                n(&c.zero_copy),
+                self.lender.as_ref().map_or(0, |l| l.made()),
                 n(&c.shm_fallbacks),
                 n(&c.status),
                 n(&c.attention),

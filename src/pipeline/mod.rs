@@ -463,7 +463,12 @@ impl PipelineBuilder {
                 raw_feeds.push(feed.clone());
                 raw_depth += wants.depth.max(1);
             }
-            publisher.add_sink(wants.views.clone(), wants.attention, feed);
+            publisher.add_sink(
+                wants.views.clone(),
+                wants.attention,
+                feed,
+                sink.pixel_allocator(),
+            );
             let thread = {
                 let shared = shared.clone();
                 let publisher = publisher.clone();

@@ -86,7 +86,7 @@ pub fn draw_attention(image: &Image, out: &AttentionOutput) -> Image {
         }
     }
     Image {
-        data: rgb,
+        data: rgb.into(),
         width: w,
         height: h,
         kind: PixelKind::Rgb8,
@@ -382,7 +382,7 @@ mod tests {
         assert!(e.to_string().contains("b.png"), "{e}");
         // A buffer that does not match its size is refused before anything is written.
         let bad = Image {
-            data: vec![0u8; 5],
+            data: vec![0u8; 5].into(),
             ..img.clone()
         };
         assert!(matches!(

@@ -570,8 +570,19 @@ impl ProcessCtx {
     ) -> Option<Arc<ViewFrame>> {
         let kind = state.set.layout().kind;
         let (w, h) = view.size();
-        let slot = state.rings.get_mut(i)?.take(|| {
-            Image::new(w, h, kind).map(|image| ViewFrame {
+        let publisher = &self.publisher;
+        // A slot is reused once nobody holds it: no `Arc` in this process, and for a buffer
+        // lent by a sink, no other process either (a subscriber still reading a sample).
+        let free = |vf: &mut ViewFrame| vf.image.data.writable_in_place();
+        let slot = state.rings.get_mut(i)?.take_where(free, || {
+            let lent = publisher
+                .allocator_for(view.name())
+                .and_then(|a| a.alloc(view.name(), kind.len(w as u32, h as u32)));
+            let image = match lent {
+                Some(buf) => Image::from_lent(buf, w, h, kind),
+                None => Image::new(w, h, kind),
+            };
+            image.map(|image| ViewFrame {
                 sequence: 0,
                 timestamp_ns: 0,
                 arrival_unix_ns: 0,

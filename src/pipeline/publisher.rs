@@ -13,6 +13,7 @@
 use super::attention::{AttentionOutput, ATTENTION_STREAM};
 use super::sink::{SinkItem, ViewFilter};
 use super::{Event, Status, ViewFrame};
+use crate::remap::PixelAllocator;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, Weak};
@@ -123,6 +124,7 @@ struct SinkSub {
     views: ViewFilter,
     attention: bool,
     feed: Feed<SinkItem>,
+    allocator: Option<Arc<dyn PixelAllocator>>,
 }
 
 /// The set of subscribers and sinks.
@@ -177,12 +179,28 @@ impl Publisher {
     }
 
     /// Feed a sink from now on.
-    pub(crate) fn add_sink(&self, views: ViewFilter, attention: bool, feed: Feed<SinkItem>) {
+    pub(crate) fn add_sink(
+        &self,
+        views: ViewFilter,
+        attention: bool,
+        feed: Feed<SinkItem>,
+        allocator: Option<Arc<dyn PixelAllocator>>,
+    ) {
         lock(&self.sinks).push(SinkSub {
             views,
             attention,
             feed,
+            allocator,
         });
+    }
+
+    /// The buffers of view `view`: the allocator of the first sink that takes the view and
+    /// offers one ([`Sink::pixel_allocator`](super::Sink::pixel_allocator)).
+    pub(crate) fn allocator_for(&self, view: &str) -> Option<Arc<dyn PixelAllocator>> {
+        lock(&self.sinks)
+            .iter()
+            .find(|s| s.allocator.is_some() && s.views.accepts(view))
+            .and_then(|s| s.allocator.clone())
     }
 
     /// Stop feeding every sink (their threads see the channel close once the capture

@@ -27,7 +27,21 @@ impl<T> ArcRing<T> {
     /// A slot nobody else holds (count one: the caller may `Arc::get_mut` it), reused when
     /// one is free, else made with `make`. Give it back with [`put`](Self::put).
     pub(crate) fn take<E>(&mut self, make: impl FnOnce() -> Result<T, E>) -> Result<Arc<T>, E> {
-        match self.slots.iter().position(|s| Arc::strong_count(s) == 1) {
+        self.take_where(|_| true, make)
+    }
+
+    /// [`take`](Self::take), reusing only a slot that `free` also accepts (e.g. one whose
+    /// pixels no other process still reads).
+    pub(crate) fn take_where<E>(
+        &mut self,
+        mut free: impl FnMut(&mut T) -> bool,
+        make: impl FnOnce() -> Result<T, E>,
+    ) -> Result<Arc<T>, E> {
+        let found = self
+            .slots
+            .iter_mut()
+            .position(|s| Arc::get_mut(s).is_some_and(&mut free));
+        match found {
             Some(i) => Ok(self.slots.swap_remove(i)),
             None => {
                 self.made += 1;
@@ -74,6 +88,18 @@ mod tests {
         }
         assert_eq!(ring.made, 2, "no slot made once warm");
         assert_eq!(ring.len(), 2);
+    }
+
+    #[test]
+    fn a_slot_the_caller_says_is_busy_is_not_reused() {
+        let mut ring = ArcRing::new(4);
+        let a = ring.take(|| Ok::<_, ()>(1u32)).unwrap();
+        ring.put(a);
+        let b = ring.take_where(|v| *v != 1, || Ok::<_, ()>(2)).unwrap();
+        assert_eq!((*b, ring.made), (2, 2), "slot 1 refused: a new one made");
+        ring.put(b);
+        let c = ring.take_where(|v| *v != 1, || Ok::<_, ()>(3)).unwrap();
+        assert_eq!((*c, ring.made), (2, 2), "slot 2 reused");
     }
 
     #[test]

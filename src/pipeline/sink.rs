@@ -16,6 +16,7 @@ use super::publisher::{lock, Feed};
 use super::{Status, ViewFrame};
 use crate::frame::Frame;
 use crate::record::{self, JsonChannelId, RecordError, Recorder, RecorderOptions, StreamId};
+use crate::remap::PixelAllocator;
 use crate::source::StreamInfo;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -147,6 +148,14 @@ pub trait Sink: Send {
     fn name(&self) -> &str;
     /// What to feed it.
     fn wants(&self) -> SinkInput;
+    /// Buffers to render the views it is fed into, when it publishes them from memory of
+    /// its own (the Zenoh sink's shared memory: no copy between the remap kernel and a
+    /// subscriber on the host). Asked once, when the pipeline starts; the first sink that
+    /// offers one and takes a view supplies that view's buffers. Default: none (the
+    /// pipeline's heap).
+    fn pixel_allocator(&self) -> Option<Arc<dyn PixelAllocator>> {
+        None
+    }
     /// The source is open and delivers `stream`.
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
         let _ = stream;

@@ -1,6 +1,6 @@
 //! Borrowed and owned 8-bit images: the only pixel types the kernels read and write.
 
-use super::{check_size, try_vec, RemapError};
+use super::{check_size, try_vec, Pixels, RemapError};
 
 /// The pixel layouts the kernels sample and the frame decoders produce
 /// ([`frame::decode`](crate::frame::decode)): one type for both, so a decoded frame feeds a
@@ -189,8 +189,9 @@ impl<'a> ImageMut<'a> {
 /// An owned, tightly packed image (for callers that do not bring their own buffers).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Image {
-    /// The bytes, row after row.
-    pub data: Vec<u8>,
+    /// The bytes, row after row: owned, or a buffer lent by whoever will publish the image
+    /// ([`Pixels`]).
+    pub data: Pixels,
     /// Width, pixels.
     pub width: usize,
     /// Height, pixels.
@@ -204,7 +205,7 @@ impl Image {
     pub fn new(width: usize, height: usize, kind: PixelKind) -> Result<Self, RemapError> {
         check_size("image", width, height)?;
         Ok(Image {
-            data: try_vec("image", width * height * kind.channels(), 0u8)?,
+            data: try_vec("image", width * height * kind.channels(), 0u8)?.into(),
             width,
             height,
             kind,
@@ -227,7 +228,31 @@ impl Image {
             kind,
         )?;
         Ok(Image {
-            data,
+            data: data.into(),
+            width,
+            height,
+            kind,
+        })
+    }
+
+    /// Wrap a buffer lent by a [`PixelAllocator`](super::PixelAllocator) ([`Pixels::Lent`]);
+    /// checks its length.
+    pub fn from_lent(
+        data: Box<dyn super::LentPixels>,
+        width: usize,
+        height: usize,
+        kind: PixelKind,
+    ) -> Result<Self, RemapError> {
+        check_layout(
+            "image",
+            data.bytes().len(),
+            width,
+            height,
+            width * kind.channels(),
+            kind,
+        )?;
+        Ok(Image {
+            data: Pixels::Lent(data),
             width,
             height,
             kind,
@@ -258,7 +283,7 @@ impl Image {
     /// Convert to grey (ITU-R BT.601 luma, rounded) or to RGB (grey replicated).
     pub fn to_kind(&self, kind: PixelKind) -> Image {
         let data = match (self.kind, kind) {
-            (a, b) if a == b => self.data.clone(),
+            (a, b) if a == b => self.data.to_vec(),
             (PixelKind::Rgb8, PixelKind::Gray8) => self
                 .data
                 .chunks_exact(3)
@@ -270,7 +295,7 @@ impl Image {
             _ => self.data.iter().flat_map(|&g| [g, g, g]).collect(),
         };
         Image {
-            data,
+            data: data.into(),
             width: self.width,
             height: self.height,
             kind,

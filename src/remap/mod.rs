@@ -45,6 +45,7 @@ mod image;
 mod kernels;
 mod layout;
 mod lut;
+mod pixels;
 mod point;
 pub mod reference;
 
@@ -53,6 +54,7 @@ pub use image::{Image, ImageMut, ImageRef, PixelKind};
 pub use kernels::{Interp, Remapper};
 pub use layout::InputLayout;
 pub use lut::{Lut, LutPrecision};
+pub use pixels::{LentPixels, PixelAllocator, Pixels};
 pub use point::{BilinearF32Plan, FixedPlan, NearestPlan, Walk};
 
 /// Largest image side accepted (input or output), pixels.

@@ -96,7 +96,7 @@ impl Accumulator {
         }
         (
             Image {
-                data,
+                data: data.into(),
                 width: self.width,
                 height: self.height,
                 kind: self.kind,
