@@ -194,6 +194,9 @@ struct Run {
     whole_sink_ms_p50: Option<f64>,
     /// `whole`: the sink's send → receive, p50, ms.
     whole_wire_ms_p50: Option<f64>,
+    /// Zenoh runs: the share of the views put that went out of the very shared-memory
+    /// buffer they were rendered into (no copy), 0–1.
+    in_place: Option<f64>,
     /// CPU (user + system) of the bench process and of the child subscribers over the
     /// run per view received, µs.
     cpu_us_per_view: f64,
@@ -505,6 +508,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
     let mut subs = Vec::new();
     let mut children = None;
     let mut _net = None;
+    let mut figures = None;
     let mut channel_subs = Vec::new();
     match case.transport {
         Transport::Channel => {
@@ -558,7 +562,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
                     ..PublishOptions::default()
                 },
             )?;
-            builder = builder.sink(Box::new(camera.sink()));
+            let sink = camera.sink();
+            figures = Some(sink.figures());
+            builder = builder.sink(Box::new(sink));
             if case.placement == Placement::Out {
                 children = Some(Children::spawn(
                     args.subscribers,
@@ -665,6 +671,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         whole_ms_p99: percentile(&s.whole_ms, 0.99),
         whole_sink_ms_p50: percentile(&s.whole_sink_ms, 0.5),
         whole_wire_ms_p50: percentile(&s.whole_wire_ms, 0.5),
+        in_place: figures
+            .map(|f| f.read())
+            .map(|f| f.in_place as f64 / f.views.max(1) as f64),
         cpu_us_per_view: (cpu + s.cpu_s) * 1e6 / s.received.max(1) as f64,
         load,
         link: args.link,
@@ -791,6 +800,7 @@ pub fn run(args: NetArgs) -> Result<()> {
         "wire)",
         "CPU µs/view",
         "load",
+        "in place",
     ])];
     for r in &runs {
         rows.push(vec![
@@ -813,6 +823,8 @@ pub fn run(args: NetArgs) -> Result<()> {
             ms(r.whole_wire_ms_p50),
             format!("{:.0}", r.cpu_us_per_view),
             format!("{:.2}", r.load),
+            r.in_place
+                .map_or("-".into(), |f| format!("{:.0}%", 100.0 * f)),
         ]);
     }
     let pace = if args.fast {
@@ -849,7 +861,8 @@ pub fn run(args: NetArgs) -> Result<()> {
          frames a run, {pace}, {views_line}; latency from the pipeline's publication to a \
          subscriber's callback; lost = published × subscribers − received, (sink) = those \
          the sink's channel dropped; whole split into (publication → the sink's send, the \
-         send → receive) p50; Zenoh subscribers over {}, runtime {}\n{}{losses}",
+         send → receive) p50; in place = views sent from the shared memory they were \
+         rendered in; Zenoh subscribers over {}, runtime {}\n{}{losses}",
         args.subscribers,
         args.frames,
         if args.link == Link::Unix {

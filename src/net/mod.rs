@@ -22,5 +22,6 @@ pub mod sink;
 pub use header::{Clock, HeaderError, ViewHeader};
 pub use sink::{
     loopback_locator, open_session, runtime_problem, subscriber_config, tune_publisher, NetCamera,
-    NetError, PublishOptions, ZenohSink, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV,
+    NetError, PublishOptions, SinkFigures, SinkFiguresHandle, ZenohSink, LOCAL_SUBSCRIBER_RUNTIME,
+    RUNTIME_ENV,
 };

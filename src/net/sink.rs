@@ -18,8 +18,10 @@
 //! own bounded channel: a stalled network fills that channel, whose oldest items are then
 //! dropped and counted in the sink's [`SinkStats`](crate::pipeline::SinkStats); capture
 //! never waits. The sink's thread stamps each view's header and hands the sample to the
-//! view's lane, a thread of its own that copies it into shared memory and puts it, so the
-//! views of one frame go out side by side rather than one after another (see `Lane`).
+//! view's lane, a thread of its own that puts it, so the views of one frame go out side by
+//! side rather than one after another (see `Lane`). A view rendered into a buffer the sink
+//! lent the pipeline (`super::shm`) goes out as that buffer, its header written in place;
+//! any other is copied into the pool (or into the transport).
 
 use super::header::{fnv1a64, fourcc_str, Clock, ViewHeader, HEADER_LEN};
 use super::shm::ShmLender;
@@ -657,9 +659,9 @@ struct LaneJob {
 /// The views of a frame come out of the pipeline's workers at nearly the same instant;
 /// published one after another from the sink's thread, the last waited for the others'
 /// shared-memory copies and puts (about 0.1 ms each for an Rgb8 view, measured on 24 Dec).
-/// So each view has a lane: a thread of its own, fed by a channel of one job, that copies
-/// and puts its samples while the other views' lanes do theirs. A lane that is still busy
-/// with its last sample (a peer's full queue holds a put up to [`DROP_WAIT_US`]) makes the
+/// So each view has a lane: a thread of its own, fed by a channel of one job, that puts
+/// (and for a view not rendered in shared memory, first copies) its samples while the
+/// other views' lanes do theirs. A lane that is still busy with its last sample (a peer's full queue holds a put up to [`DROP_WAIT_US`]) makes the
 /// sink's thread wait, so what cannot be sent in time is dropped where it always was: at
 /// the oldest end of the sink's own channel, counted in its statistics. A lane whose
 /// thread cannot be started publishes on the sink's thread instead.
@@ -800,6 +802,62 @@ impl Publishing {
             let key = format!("ROS 2 topic of view {}", frame.view);
             self.counts
                 .put_error(&self.camera, &key, &crate::error::Chain(&e));
+        }
+    }
+}
+
+/// What a [`ZenohSink`] has published so far ([`SinkFiguresHandle::read`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+pub struct SinkFigures {
+    /// View samples put.
+    pub views: u64,
+    /// Of those, through shared memory.
+    pub via_shm: u64,
+    /// Of those, sent from the very buffer the view was rendered into (no copy).
+    pub in_place: u64,
+    /// Buffers of the shared-memory pool lent to the pipeline so far.
+    pub lent_buffers: u64,
+    /// Views that would have gone through shared memory but found the pool full (copied).
+    pub shm_fallbacks: u64,
+    /// Status samples put.
+    pub status: u64,
+    /// Attention samples put.
+    pub attention: u64,
+    /// Puts that failed.
+    pub put_errors: u64,
+}
+
+/// Reads a [`ZenohSink`]'s figures while the pipeline owns the sink.
+#[derive(Clone)]
+pub struct SinkFiguresHandle {
+    counts: Arc<Counts>,
+    lender: Option<Arc<ShmLender>>,
+}
+
+impl SinkFiguresHandle {
+    /// The figures now.
+    pub fn read(&self) -> SinkFigures {
+        let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
+        let c = &self.counts;
+        SinkFigures {
+            views: n(&c.views),
+            via_shm: n(&c.via_shm),
+            in_place: n(&c.zero_copy),
+            lent_buffers: self.lender.as_ref().map_or(0, |l| l.made()),
+            shm_fallbacks: n(&c.shm_fallbacks),
+            status: n(&c.status),
+            attention: n(&c.attention),
+            put_errors: n(&c.put_errors),
+        }
+    }
+}
+
+impl ZenohSink {
+    /// A handle on its figures, to read after the pipeline has taken the sink.
+    pub fn figures(&self) -> SinkFiguresHandle {
+        SinkFiguresHandle {
+            counts: self.counts.clone(),
+            lender: self.lender.clone(),
         }
     }
 }
@@ -1058,23 +1116,22 @@ impl Sink for ZenohSink {
     fn finish(&mut self) -> Result<SinkReport, SinkError> {
         // Every lane publishes what it holds before the figures are read.
         self.views.clear();
-        let n = |c: &AtomicU64| c.load(Ordering::Relaxed);
-        let c = &self.counts;
+        let f = self.figures().read();
         Ok(SinkReport {
-            kept: n(&c.views),
+            kept: f.views,
             summary: format!(
                 "zenoh: {} views published on fovea/{}/view/* ({} through shared memory, {} \
                  of them from the buffer they were rendered in ({} lent), {} copied for want of \
                  it), {} status and {} attention samples, {} put errors",
-                n(&c.views),
+                f.views,
                 self.camera,
-                n(&c.via_shm),
-                n(&c.zero_copy),
-                self.lender.as_ref().map_or(0, |l| l.made()),
-                n(&c.shm_fallbacks),
-                n(&c.status),
-                n(&c.attention),
-                n(&c.put_errors)
+                f.via_shm,
+                f.in_place,
+                f.lent_buffers,
+                f.shm_fallbacks,
+                f.status,
+                f.attention,
+                f.put_errors
             ),
         })
     }

@@ -133,7 +133,8 @@ pub struct ViewFrame {
     /// The parameters that made it.
     pub spec: Arc<ViewSpec>,
     /// The pixels (a recycled buffer: it goes back to the pipeline when the last `Arc` of
-    /// this frame is dropped).
+    /// this frame is dropped; in the heap, or in memory a sink lent the pipeline, e.g. the
+    /// Zenoh sink's shared memory: [`Pixels`](crate::remap::Pixels)).
     pub image: crate::remap::Image,
 }
 
