@@ -35,6 +35,11 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     config.insert_json5("listen/endpoints", "[]")?;
     config.insert_json5("scouting/multicast/enabled", "false")?;
     let session = zenoh::open(config).wait()?;
+    // Its threads now run: let them take a core at once when a sample wakes them (see the
+    // README; Linux 6.12 on, ignored before).
+    if let Err(e) = fovea::net::shorten_zenoh_slices(fovea::net::SUBSCRIBER_SLICE_US) {
+        eprintln!("keeping the kernel's scheduler slice: {e}");
+    }
 
     let replies = session
         .get(format!("fovea/{camera}/info"))

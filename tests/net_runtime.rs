@@ -1,7 +1,8 @@
 //! `ZENOH_RUNTIME`, which Zenoh reads once per process: a value Zenoh would panic on is
 //! refused with an error naming it, and the value the README advises a local client
-//! (`LOCAL_SUBSCRIBER_RUNTIME`) is one Zenoh runs with. One test, in a binary of its own,
-//! because the variable is the whole process's.
+//! (`LOCAL_SUBSCRIBER_RUNTIME`) is one Zenoh runs with, and so is the scheduler slice it
+//! advises (`shorten_zenoh_slices`, read back from the kernel). One test, in a binary of
+//! its own, because the variable and the threads are the whole process's.
 //!
 //! Every wait is bounded; the sessions talk over 127.0.0.1 only.
 
@@ -10,7 +11,8 @@
 
 use fovea::net::config::NetConfig;
 use fovea::net::{
-    loopback_locator, open_session, subscriber_config, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV,
+    loopback_locator, open_session, shorten_zenoh_slices, subscriber_config,
+    LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV,
 };
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -64,4 +66,33 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
         !threads.iter().any(|t| t.starts_with("rx-")),
         "no rx runtime thread when rx is handed over to net: {threads:?}"
     );
+    // The client's scheduling advice: every Zenoh thread of the process on a 0.1 ms slice,
+    // read back from the kernel where it keeps custom slices (Linux 6.12 on).
+    let changed = shorten_zenoh_slices(100).unwrap();
+    assert!(
+        changed.iter().any(|(_, n)| n.starts_with("net-")),
+        "the net thread is among those changed: {changed:?}"
+    );
+    let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap();
+    let mut v = release.trim().split(|c: char| !c.is_ascii_digit());
+    let (major, minor): (u32, u32) = (
+        v.next().unwrap().parse().unwrap(),
+        v.next().unwrap().parse().unwrap(),
+    );
+    if (major, minor) >= (6, 12) {
+        for (tid, name) in &changed {
+            assert_eq!(
+                fovea::net::slice::slice_us(*tid).unwrap(),
+                100,
+                "thread {name} on kernel {release}"
+            );
+        }
+    }
+    // And back to the default.
+    let back = shorten_zenoh_slices(0).unwrap();
+    assert_eq!(back.len(), changed.len());
+    // Samples still arrive.
+    put.put("pong").wait().unwrap();
+    let again = sub.recv_timeout(Duration::from_secs(10)).unwrap();
+    assert!(again.is_some(), "a sample after the slices changed");
 }

@@ -570,12 +570,17 @@ fn bench_net_measures_subscribers_in_other_processes() {
     for r in runs {
         assert_eq!(r["placement"], "out", "{r}");
         assert_eq!(r["fps_target"], 30.0, "{r}");
-        // The children ran with the runtime the README advises (they fail if Zenoh
-        // does not take it).
+        // The children ran with the runtime and the scheduler slice the README advises
+        // (they fail if Zenoh does not take the one or the kernel refuses the other).
         assert_eq!(r["link"], "tcp", "{r}");
         assert_eq!(
             r["subscriber_runtime"],
             fovea::net::LOCAL_SUBSCRIBER_RUNTIME,
+            "{r}"
+        );
+        assert_eq!(
+            r["subscriber_slice_us"],
+            fovea::net::SUBSCRIBER_SLICE_US,
             "{r}"
         );
         let published = r["views_published"].as_u64().unwrap();
@@ -622,6 +627,10 @@ fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
     let r = &runs[0];
     assert_eq!(r["link"], "unix", "{r}");
     assert!(r["subscriber_runtime"].is_null(), "{r}");
+    assert!(
+        r["subscriber_slice_us"].is_null(),
+        "in process: no slice: {r}"
+    );
     assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
 }
 

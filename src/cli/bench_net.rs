@@ -26,8 +26,8 @@ use clap::{Args, ValueEnum};
 use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
 use fovea::net::{
-    loopback_locator, subscriber_config, tune_publisher, Clock, NetCamera, PublishOptions,
-    ViewHeader, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV,
+    loopback_locator, shorten_zenoh_slices, subscriber_config, tune_publisher, Clock, NetCamera,
+    PublishOptions, ViewHeader, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV, SUBSCRIBER_SLICE_US,
 };
 use fovea::pipeline::{Event, Pipeline};
 use fovea::remap::PixelKind;
@@ -95,6 +95,12 @@ pub struct NetArgs {
     /// runtime too, so the publisher's for `--placement in`.
     #[arg(long, value_enum, default_value_t = SubscriberRuntime::Local)]
     subscriber_runtime: SubscriberRuntime,
+    /// The scheduler slice the out-of-process subscribers' Zenoh threads ask for, µs
+    /// (fovea::net::shorten_zenoh_slices, what the README advises a client on the daemon's
+    /// host; 0: the kernel's default). Not applied to `--placement in`, whose subscribers
+    /// share the publisher's Zenoh threads.
+    #[arg(long, default_value_t = SUBSCRIBER_SLICE_US)]
+    subscriber_slice_us: u32,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -206,6 +212,9 @@ struct Run {
     /// Zenoh's defaults).
     link: Link,
     subscriber_runtime: Option<String>,
+    /// The scheduler slice of the out-of-process subscribers' Zenoh threads, µs (`None`:
+    /// the kernel's default, or subscribers in process).
+    subscriber_slice_us: Option<u32>,
 }
 
 fn loadavg() -> f64 {
@@ -359,6 +368,10 @@ fn run_child(endpoint: &str, args: &NetArgs) -> Result<()> {
         &args.subscriber_zenoh,
         seen.clone(),
     )?;
+    if args.subscriber_slice_us > 0 {
+        shorten_zenoh_slices(args.subscriber_slice_us)
+            .context("the subscriber's scheduler slice")?;
+    }
     let cpu0 = cpu_s();
     let mut out = std::io::stdout().lock();
     writeln!(out, "ready")?;
@@ -379,12 +392,19 @@ fn run_child(endpoint: &str, args: &NetArgs) -> Result<()> {
 struct Children(Vec<(Child, BufReader<ChildStdout>)>);
 
 impl Children {
-    fn spawn(n: usize, endpoint: &str, shm: bool, settings: &[String]) -> Result<Children> {
+    fn spawn(
+        n: usize,
+        endpoint: &str,
+        shm: bool,
+        settings: &[String],
+        slice_us: u32,
+    ) -> Result<Children> {
         let exe = std::env::current_exe().context("the bench's own executable")?;
         let mut children = Children(Vec::new());
         for _ in 0..n {
             let mut cmd = Command::new(&exe);
             cmd.args(["bench", "net", "--subscriber-of", endpoint]);
+            cmd.arg(format!("--subscriber-slice-us={slice_us}"));
             if shm {
                 cmd.arg("--subscriber-shm");
             }
@@ -571,6 +591,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
                     &endpoint,
                     shm,
                     &args.subscriber_zenoh,
+                    args.subscriber_slice_us,
                 )?);
             } else {
                 for _ in 0..args.subscribers {
@@ -678,6 +699,8 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         load,
         link: args.link,
         subscriber_runtime: args.subscriber_runtime.value().map(String::from),
+        subscriber_slice_us: (case.placement == Placement::Out && args.subscriber_slice_us > 0)
+            .then_some(args.subscriber_slice_us),
     })
 }
 
@@ -862,7 +885,8 @@ pub fn run(args: NetArgs) -> Result<()> {
          subscriber's callback; lost = published × subscribers − received, (sink) = those \
          the sink's channel dropped; whole split into (publication → the sink's send, the \
          send → receive) p50; in place = views sent from the shared memory they were \
-         rendered in; Zenoh subscribers over {}, runtime {}\n{}{losses}",
+         rendered in; Zenoh subscribers over {}, runtime {}, out-of-process subscribers' \
+         scheduler slice {}\n{}{losses}",
         args.subscribers,
         args.frames,
         if args.link == Link::Unix {
@@ -873,6 +897,10 @@ pub fn run(args: NetArgs) -> Result<()> {
         runtime.map_or("Zenoh's defaults".to_string(), |r| format!(
             "{RUNTIME_ENV}={r}"
         )),
+        match args.subscriber_slice_us {
+            0 => "the kernel's default".to_string(),
+            us => format!("{us} µs"),
+        },
         table(&rows)
     ))
 }

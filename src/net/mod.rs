@@ -10,6 +10,8 @@
 //!   [`ZenohSink`], the pipeline sink that publishes views, status and attention.
 //! - `shm`: the shared-memory buffers the sink lends the pipeline, so a view is rendered
 //!   where it is published from (no copy to a subscriber on the host).
+//! - [`slice`]: a client's Zenoh threads on a short scheduler slice (the README's advice for
+//!   a subscriber on the daemon's host).
 //! - [`ros`]: the CDR encoding of `sensor_msgs/msg/Image` and rmw_zenoh's key expressions
 //!   and liveliness tokens.
 
@@ -18,6 +20,7 @@ pub mod header;
 pub mod ros;
 mod shm;
 pub mod sink;
+pub mod slice;
 
 pub use header::{Clock, HeaderError, ViewHeader};
 pub use sink::{
@@ -25,3 +28,4 @@ pub use sink::{
     NetError, PublishOptions, SinkFigures, SinkFiguresHandle, ZenohSink, LOCAL_SUBSCRIBER_RUNTIME,
     RUNTIME_ENV,
 };
+pub use slice::{shorten_zenoh_slices, SUBSCRIBER_SLICE_US};
