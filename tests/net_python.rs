@@ -172,6 +172,21 @@ fn a_python_subscriber_decodes_the_daemons_views_as_fovea_views_writes_them() {
         serde_json::from_str(&std::fs::read_to_string(out.join("result.json")).unwrap()).unwrap();
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("info.json")).unwrap()).unwrap();
+    // The README's scheduling advice, from Python: Zenoh's receive thread on a 0.1 ms
+    // slice, read back where the kernel keeps custom slices (Linux 6.12 on).
+    let slices = result["slices"]
+        .as_object()
+        .expect("the slices the subscriber set");
+    assert!(
+        slices.keys().any(|n| n.starts_with("net-")),
+        "Zenoh's net thread among them: {slices:?}"
+    );
+    if fovea::net::slice::kernel_keeps_custom_slices() {
+        assert!(
+            slices.values().all(|us| us.as_u64() == Some(100)),
+            "{slices:?}"
+        );
+    }
     let sequence = result["sequence"].as_u64().unwrap();
 
     // The recording's frame that the replay (looping) delivered as `sequence`.

@@ -73,18 +73,12 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
         changed.iter().any(|(_, n)| n.starts_with("net-")),
         "the net thread is among those changed: {changed:?}"
     );
-    let release = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap();
-    let mut v = release.trim().split(|c: char| !c.is_ascii_digit());
-    let (major, minor): (u32, u32) = (
-        v.next().unwrap().parse().unwrap(),
-        v.next().unwrap().parse().unwrap(),
-    );
-    if (major, minor) >= (6, 12) {
+    if fovea::net::slice::kernel_keeps_custom_slices() {
         for (tid, name) in &changed {
             assert_eq!(
                 fovea::net::slice::slice_us(*tid).unwrap(),
                 100,
-                "thread {name} on kernel {release}"
+                "thread {name}"
             );
         }
     }

@@ -72,6 +72,22 @@ pub fn slice_us(tid: i64) -> io::Result<u64> {
     get(tid).map(|a| a.runtime / 1000)
 }
 
+/// Whether the running kernel keeps a custom slice for the normal policy (Linux 6.12 on;
+/// an older one accepts the value and ignores it). `false` when the release cannot be read.
+pub fn kernel_keeps_custom_slices() -> bool {
+    let Ok(release) = std::fs::read_to_string("/proc/sys/kernel/osrelease") else {
+        return false;
+    };
+    let mut v = release
+        .trim()
+        .split(|c: char| !c.is_ascii_digit())
+        .map(|n| n.parse::<u32>().ok());
+    match (v.next().flatten(), v.next().flatten()) {
+        (Some(major), Some(minor)) => (major, minor) >= (6, 12),
+        _ => false,
+    }
+}
+
 /// The threads of this process whose names start with one of `prefixes`, as (tid, name).
 fn threads(prefixes: &[&str]) -> io::Result<Vec<(i64, String)>> {
     let mut out = Vec::new();
@@ -149,6 +165,23 @@ mod tests {
             assert_eq!(e.kind(), io::ErrorKind::InvalidInput, "{us}: {e}");
             assert!(e.to_string().contains(&us.to_string()), "{e}");
         }
+    }
+
+    #[test]
+    fn a_custom_slice_reads_back_on_a_kernel_that_keeps_it() {
+        // On a thread of its own, so the test's thread keeps its scheduling.
+        std::thread::spawn(|| {
+            // SAFETY: gettid has no preconditions.
+            let tid = unsafe { libc::syscall(libc::SYS_gettid) };
+            let mut a = get(tid).unwrap();
+            a.size = std::mem::size_of::<SchedAttr>() as u32;
+            a.runtime = 250_000;
+            set(tid, &a).unwrap();
+            let expected = if kernel_keeps_custom_slices() { 250 } else { 0 };
+            assert_eq!(slice_us(tid).unwrap(), expected);
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

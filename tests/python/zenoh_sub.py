@@ -6,7 +6,8 @@ from the layout in the README ("Publishing over Zenoh"), with `struct` alone.
 Asks fovea/CAMERA/info for the view set, subscribes to fovea/CAMERA/view/*, and waits
 (at most SECONDS, default 30) for a frame whose every view arrived. Writes, in OUT_DIR,
 info.json (the info reply), VIEW.raw (that frame's pixels of each view, rows packed)
-and result.json (the frame's sequence and each view's decoded header). Exit 0 on
+and result.json (the frame's sequence, each view's decoded header, and the scheduler
+slices its Zenoh threads run with after `shorten_zenoh_slices`). Exit 0 on
 success; 1 with the reason on stderr otherwise.
 """
 
@@ -50,6 +51,33 @@ def decode(buf):
     }, pixels
 
 
+# fovea's advice for a subscriber on the daemon's host (the README, "A client on the
+# daemon's host"): Zenoh's threads on a short scheduler slice. Linux >= 6.12 keeps it
+# (older kernels accept and ignore it); no privilege needed.
+def shorten_zenoh_slices(us=100):
+    import ctypes, platform
+    libc = ctypes.CDLL(None, use_errno=True)
+    getattr_nr, setattr_nr = {"x86_64": (315, 314), "aarch64": (275, 274)}[platform.machine()]
+    attr = struct.Struct("IIQiIQQQ")  # struct sched_attr, SCHED_ATTR_SIZE_VER0
+    done = {}
+    for tid in map(int, os.listdir("/proc/self/task")):
+        with open(f"/proc/self/task/{tid}/comm") as f:
+            name = f.read().strip()
+        if not name.startswith(("net-", "rx-", "tx-", "acc-", "app-")):
+            continue
+        buf = ctypes.create_string_buffer(attr.size)
+        if libc.syscall(getattr_nr, tid, buf, attr.size, 0) != 0:
+            continue
+        _, policy, _, nice, prio, _, _, _ = attr.unpack(buf.raw)
+        if policy in (0, 3):  # SCHED_OTHER, SCHED_BATCH: keep it and the nice value
+            new = ctypes.create_string_buffer(
+                attr.pack(attr.size, policy, 0, nice, prio, us * 1000, 0, 0))
+            if libc.syscall(setattr_nr, tid, new, 0) == 0:
+                libc.syscall(getattr_nr, tid, buf, attr.size, 0)
+                done[name] = attr.unpack(buf.raw)[5] // 1000  # the slice now, µs
+    return done
+
+
 def main():
     endpoint, camera, out = sys.argv[1], sys.argv[2], sys.argv[3]
     seconds = float(sys.argv[4]) if len(sys.argv) > 4 else 30.0
@@ -60,6 +88,7 @@ def main():
     conf.insert_json5("listen/endpoints", "[]")
     conf.insert_json5("scouting/multicast/enabled", "false")
     with zenoh.open(conf) as session:
+        slices = shorten_zenoh_slices()
         info = None
         while info is None and time.monotonic() < deadline:
             for reply in session.get(f"fovea/{camera}/info", timeout=2.0):
@@ -88,7 +117,8 @@ def main():
                     with open(os.path.join(out, f"{n}.raw"), "wb") as f:
                         f.write(got[n][1])
                 result = {"sequence": header["sequence"],
-                          "views": {n: got[n][0] for n in names}}
+                          "views": {n: got[n][0] for n in names},
+                          "slices": slices}
                 with open(os.path.join(out, "result.json"), "w") as f:
                     json.dump(result, f)
                 return
