@@ -305,19 +305,53 @@ fn a_subscriber_that_never_reads_loses_samples_and_never_stalls_the_pipeline() {
     );
 }
 
-#[test]
-fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
+/// The Zenoh sink's closing report of a stopped pipeline.
+fn zenoh_summary(stats: &Stats) -> String {
+    stats
+        .sinks
+        .iter()
+        .find(|s| s.name == "zenoh")
+        .and_then(|s| s.report.clone())
+        .expect("the zenoh sink's report")
+        .summary
+}
+
+/// One 256×256 `fovea` view (64 KiB in GREY: above the shared-memory threshold).
+fn fovea_256() -> ViewConfig {
+    ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap()
+}
+
+/// A publisher with shared memory on and camera `cam` (that view, a pool of `shm_mb`
+/// MiB), a client with shared memory on subscribed to the view, the subscription given
+/// time to reach the publisher.
+fn fovea_256_through_shm(
+    shm_mb: u32,
+) -> (
+    zenoh::Session,
+    NetCamera,
+    zenoh::Session,
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+) {
     let (session, endpoint) = publisher_session(true);
-    let big: ViewConfig =
-        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
-    let net = camera(&session, "cam", &big, 8);
+    let net = camera(&session, "cam", &fovea_256(), shm_mb);
     let reader = client(&endpoint, true);
     let sub = reader
         .declare_subscriber("fovea/cam/view/fovea")
         .wait()
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
-    let pipeline = start(&net, big, "GREY:320x240@100", Duration::from_millis(10));
+    (session, net, reader, sub)
+}
+
+#[test]
+fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
+    let (_session, net, _reader, sub) = fovea_256_through_shm(8);
+    let pipeline = start(
+        &net,
+        fovea_256(),
+        "GREY:320x240@100",
+        Duration::from_millis(10),
+    );
     let (mut shm, mut got) = (0, 0);
     let deadline = Instant::now() + WAIT;
     while shm < 3 && Instant::now() < deadline {
@@ -332,13 +366,7 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
         }
     }
     let stats = pipeline.stop();
-    let summary = stats
-        .sinks
-        .iter()
-        .find(|s| s.name == "zenoh")
-        .and_then(|s| s.report.clone())
-        .unwrap()
-        .summary;
+    let summary = zenoh_summary(&stats);
     assert!(
         shm >= 3,
         "{shm} of {got} samples in shared memory; {summary}"
@@ -349,11 +377,9 @@ fn large_views_go_through_shared_memory_between_sessions_of_one_host() {
     );
 }
 
-/// The 256×256 GREY `fovea` view of the first `n` frames of `spec`, rendered by a
+/// The 256×256 GREY `fovea` view ([`fovea_256`]) of the first `n` frames of `spec`, rendered by a
 /// pipeline without sinks (into its heap), by sequence.
 fn heap_views(spec: &str, n: usize) -> std::collections::HashMap<u64, Vec<u8>> {
-    let big: ViewConfig =
-        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
     let spec = spec.to_string();
     let pipeline = Pipeline::builder()
         .source_factory(
@@ -361,7 +387,7 @@ fn heap_views(spec: &str, n: usize) -> std::collections::HashMap<u64, Vec<u8>> {
             Box::new(move || Ok(pattern(&spec, Duration::from_millis(10)))),
         )
         .calibration(calibration())
-        .views(big)
+        .views(fovea_256())
         .start()
         .unwrap();
     let sub = pipeline.subscribe(None, 256);
@@ -381,18 +407,9 @@ fn heap_views(spec: &str, n: usize) -> std::collections::HashMap<u64, Vec<u8>> {
 #[test]
 fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_stay_intact() {
     // A 1 MiB pool: half of it (7 buffers of this 64 KiB view) is lent to the pipeline.
-    let (session, endpoint) = publisher_session(true);
-    let big: ViewConfig =
-        ron::from_str("ViewConfig(views: [(kind: Fovea(size: Some(256)))])").unwrap();
-    let net = camera(&session, "cam", &big, 1);
-    let reader = client(&endpoint, true);
-    let sub = reader
-        .declare_subscriber("fovea/cam/view/fovea")
-        .wait()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    let (_session, net, _reader, sub) = fovea_256_through_shm(1);
     let spec = "GREY:320x240@100";
-    let pipeline = start(&net, big, spec, Duration::from_millis(10));
+    let pipeline = start(&net, fovea_256(), spec, Duration::from_millis(10));
     // Read 24 samples and let them go, hold the next 12 (more than the lent buffers) with
     // a copy of each as it came, read 16 more.
     let mut held = Vec::new();
@@ -431,13 +448,7 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
             ViewHeader::read(at_arrival).unwrap().0.sequence
         );
     }
-    let summary = stats
-        .sinks
-        .iter()
-        .find(|s| s.name == "zenoh")
-        .and_then(|s| s.report.clone())
-        .unwrap()
-        .summary;
+    let summary = zenoh_summary(&stats);
     let figure = |after: &str| -> u64 {
         let rest = &summary[summary
             .find(after)

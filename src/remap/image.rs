@@ -219,20 +219,7 @@ impl Image {
         height: usize,
         kind: PixelKind,
     ) -> Result<Self, RemapError> {
-        check_layout(
-            "image",
-            data.len(),
-            width,
-            height,
-            width * kind.channels(),
-            kind,
-        )?;
-        Ok(Image {
-            data: data.into(),
-            width,
-            height,
-            kind,
-        })
+        Self::from_pixels(data.into(), width, height, kind)
     }
 
     /// Wrap a buffer lent by a [`PixelAllocator`](super::PixelAllocator) ([`Pixels::Lent`]);
@@ -243,16 +230,25 @@ impl Image {
         height: usize,
         kind: PixelKind,
     ) -> Result<Self, RemapError> {
+        Self::from_pixels(Pixels::Lent(data), width, height, kind)
+    }
+
+    fn from_pixels(
+        data: Pixels,
+        width: usize,
+        height: usize,
+        kind: PixelKind,
+    ) -> Result<Self, RemapError> {
         check_layout(
             "image",
-            data.bytes().len(),
+            data.len(),
             width,
             height,
             width * kind.channels(),
             kind,
         )?;
         Ok(Image {
-            data: Pixels::Lent(data),
+            data,
             width,
             height,
             kind,
