@@ -407,7 +407,15 @@ fn heap_views(spec: &str, n: usize) -> std::collections::HashMap<u64, Vec<u8>> {
 #[test]
 fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_stay_intact() {
     // A 1 MiB pool: half of it (7 buffers of this 64 KiB view) is lent to the pipeline.
-    let (_session, net, _reader, sub) = fovea_256_through_shm(1);
+    let (session, net, _reader, sub) = fovea_256_through_shm(1);
+    // A second client without shared memory (a remote one): it gets the same bytes copied
+    // into the transport.
+    let remote = client(&loopback_locator(&session).unwrap(), false);
+    let remote_sub = remote
+        .declare_subscriber("fovea/cam/view/fovea")
+        .wait()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
     let spec = "GREY:320x240@100";
     let pipeline = start(&net, fovea_256(), spec, Duration::from_millis(10));
     // Read 24 samples and let them go, hold the next 12 (more than the lent buffers) with
@@ -437,6 +445,21 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
         52,
         "52 samples within the wait: {}",
         stats.line()
+    );
+    let mut copied = Vec::new();
+    while let Ok(Some(sample)) = remote_sub.recv_timeout(Duration::from_millis(200)) {
+        assert!(
+            sample.payload().as_shm().is_none(),
+            "no shared memory for it"
+        );
+        let bytes = sample.payload().to_bytes();
+        let (h, pixels) = ViewHeader::read(&bytes).unwrap();
+        copied.push((h.sequence, pixels.to_vec()));
+    }
+    assert!(
+        copied.len() >= 40,
+        "{} samples to the remote client",
+        copied.len()
     );
     // What a subscriber holds is never written over: the pipeline rendered the next
     // frames elsewhere.
@@ -474,7 +497,8 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
     // And the pixels are the view's, as a pipeline rendering into its heap makes them.
     let heap = heap_views(spec, 80);
     let mut compared = 0;
-    for (seq, pixels, _) in &seen {
+    let through_shm = seen.iter().map(|(seq, pixels, _)| (seq, pixels));
+    for (seq, pixels) in through_shm.chain(copied.iter().map(|(s, p)| (s, p))) {
         if let Some(expected) = heap.get(seq) {
             assert!(
                 pixels == expected,
@@ -483,7 +507,7 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
             compared += 1;
         }
     }
-    assert!(compared >= 40, "{compared} frames compared");
+    assert!(compared >= 80, "{compared} samples compared");
 }
 
 #[test]

@@ -661,10 +661,11 @@ struct LaneJob {
 /// shared-memory copies and puts (about 0.1 ms each for an Rgb8 view, measured on 24 Dec).
 /// So each view has a lane: a thread of its own, fed by a channel of one job, that puts
 /// (and for a view not rendered in shared memory, first copies) its samples while the
-/// other views' lanes do theirs. A lane that is still busy with its last sample (a peer's full queue holds a put up to [`DROP_WAIT_US`]) makes the
-/// sink's thread wait, so what cannot be sent in time is dropped where it always was: at
-/// the oldest end of the sink's own channel, counted in its statistics. A lane whose
-/// thread cannot be started publishes on the sink's thread instead.
+/// other views' lanes do theirs. A lane that is still busy with its last sample (a peer's
+/// full queue holds a put up to [`DROP_WAIT_US`]) makes the sink's thread wait, so what
+/// cannot be sent in time is dropped where it always was: at the oldest end of the sink's
+/// own channel, counted in its statistics. A lane whose thread cannot be started publishes
+/// on the sink's thread instead.
 struct Lane {
     /// The view's publishers, shared with the lane's thread.
     publishing: Arc<Publishing>,

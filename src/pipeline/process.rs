@@ -575,9 +575,12 @@ impl ProcessCtx {
         // lent by a sink, no other process either (a subscriber still reading a sample).
         let free = |vf: &mut ViewFrame| vf.image.data.writable_in_place();
         let slot = state.rings.get_mut(i)?.take_where(free, || {
-            let lent = publisher
-                .allocator_for(view.name())
-                .and_then(|a| a.alloc(view.name(), kind.len(w as u32, h as u32)));
+            let lent = publisher.allocator_for(view.name()).and_then(|a| {
+                a.alloc(
+                    view.name(),
+                    w.saturating_mul(h).saturating_mul(kind.channels()),
+                )
+            });
             let image = match lent {
                 Some(buf) => Image::from_lent(buf, w, h, kind),
                 None => Image::new(w, h, kind),
