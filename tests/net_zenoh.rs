@@ -568,35 +568,42 @@ fn with_ros_the_sink_also_publishes_each_view_as_a_ros_image() {
     pipeline.stop();
 }
 
+/// The runs `fovea bench net --json` reports for 640×480 GREY with `args` (bounded).
+fn bench_net(args: &[&str]) -> Vec<serde_json::Value> {
+    let base = [
+        "bench",
+        "net",
+        "--sizes",
+        "640x480",
+        "--outputs",
+        "grey",
+        "--json",
+    ];
+    let runs = fovea()
+        .args(base.iter().chain(args))
+        .timeout(Duration::from_secs(300))
+        .ok_json();
+    runs.as_array().expect("a list of runs").clone()
+}
+
 /// `fovea bench net` with its subscribers in other processes (the bench starts itself as
 /// each one, with a hidden option) and the replay paced at the target's 30 fps: every
 /// child reports what it received, no view is counted twice, and the 512×512 view's
 /// latency comes split into the sink's wait and the transport.
 #[test]
 fn bench_net_measures_subscribers_in_other_processes() {
-    let runs = fovea()
-        .args([
-            "bench",
-            "net",
-            "--frames",
-            "20",
-            "--sizes",
-            "640x480",
-            "--outputs",
-            "grey",
-            "--transports",
-            "tcp,shm",
-            "--placement",
-            "out",
-            "--subscribers",
-            "2",
-            "--fps",
-            "30",
-            "--json",
-        ])
-        .timeout(Duration::from_secs(300))
-        .ok_json();
-    let runs = runs.as_array().expect("a list of runs");
+    let runs = bench_net(&[
+        "--frames",
+        "20",
+        "--transports",
+        "tcp,shm",
+        "--placement",
+        "out",
+        "--subscribers",
+        "2",
+        "--fps",
+        "30",
+    ]);
     let transports: Vec<&str> = runs
         .iter()
         .map(|r| r["transport"].as_str().unwrap())
@@ -633,31 +640,20 @@ fn bench_net_measures_subscribers_in_other_processes() {
 /// default runtime.
 #[test]
 fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
-    let runs = fovea()
-        .args([
-            "bench",
-            "net",
-            "--frames",
-            "10",
-            "--sizes",
-            "640x480",
-            "--outputs",
-            "grey",
-            "--transports",
-            "shm",
-            "--placement",
-            "in",
-            "--subscribers",
-            "1",
-            "--link",
-            "unix",
-            "--subscriber-runtime",
-            "zenoh",
-            "--json",
-        ])
-        .timeout(Duration::from_secs(300))
-        .ok_json();
-    let runs = runs.as_array().expect("a list of runs");
+    let runs = bench_net(&[
+        "--frames",
+        "10",
+        "--transports",
+        "shm",
+        "--placement",
+        "in",
+        "--subscribers",
+        "1",
+        "--link",
+        "unix",
+        "--subscriber-runtime",
+        "zenoh",
+    ]);
     assert_eq!(runs.len(), 1, "{runs:?}");
     let r = &runs[0];
     assert_eq!(r["link"], "unix", "{r}");

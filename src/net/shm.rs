@@ -76,7 +76,7 @@ impl PixelAllocator for ShmLender {
             self.lent.fetch_sub(total, Ordering::Relaxed);
             return None;
         }
-        let buf = match self
+        let mut buf = match self
             .provider
             .alloc(total)
             .with_policy::<GarbageCollect>()
@@ -89,7 +89,6 @@ impl PixelAllocator for ShmLender {
                 return None;
             }
         };
-        let mut buf = buf;
         // The pointer is taken from the unique, mutable buffer; see `ShmPixels`.
         let base = buf.as_mut_ptr();
         self.made.fetch_add(1, Ordering::Relaxed);

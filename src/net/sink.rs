@@ -613,7 +613,7 @@ struct Counts {
     views: AtomicU64,
     via_shm: AtomicU64,
     /// Of those, samples sent from the very buffer the view was rendered into.
-    zero_copy: AtomicU64,
+    in_place: AtomicU64,
     shm_fallbacks: AtomicU64,
     put_errors: AtomicU64,
     status: AtomicU64,
@@ -755,7 +755,7 @@ impl Publishing {
             .and_then(|id| super::shm::lent_payload(&frame.image.data, id, header));
         if payload.is_some() {
             self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
-            self.counts.zero_copy.fetch_add(1, Ordering::Relaxed);
+            self.counts.in_place.fetch_add(1, Ordering::Relaxed);
         }
         if let Some(shm) = self
             .shm
@@ -843,7 +843,7 @@ impl SinkFiguresHandle {
         SinkFigures {
             views: n(&c.views),
             via_shm: n(&c.via_shm),
-            in_place: n(&c.zero_copy),
+            in_place: n(&c.in_place),
             lent_buffers: self.lender.as_ref().map_or(0, |l| l.made()),
             shm_fallbacks: n(&c.shm_fallbacks),
             status: n(&c.status),

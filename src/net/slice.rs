@@ -133,21 +133,20 @@ pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
     }
     let mut changed = Vec::new();
     for (tid, name) in found {
-        let mut a = match get(tid) {
-            Ok(a) => a,
+        let shortened = get(tid).and_then(|mut a| {
+            if a.policy != SCHED_OTHER && a.policy != SCHED_BATCH {
+                return Ok(false);
+            }
+            a.size = std::mem::size_of::<SchedAttr>() as u32;
+            a.runtime = u64::from(us) * 1000;
+            a.flags = 0;
+            set(tid, &a).map(|()| true)
+        });
+        match shortened {
+            Ok(true) => changed.push((tid, name)),
+            Ok(false) => {}
             // Ended since it was listed.
-            Err(e) if e.raw_os_error() == Some(libc::ESRCH) => continue,
-            Err(e) => return Err(io::Error::new(e.kind(), format!("thread {name}: {e}"))),
-        };
-        if a.policy != SCHED_OTHER && a.policy != SCHED_BATCH {
-            continue;
-        }
-        a.size = std::mem::size_of::<SchedAttr>() as u32;
-        a.runtime = u64::from(us) * 1000;
-        a.flags = 0;
-        match set(tid, &a) {
-            Ok(()) => changed.push((tid, name)),
-            Err(e) if e.raw_os_error() == Some(libc::ESRCH) => continue,
+            Err(e) if e.raw_os_error() == Some(libc::ESRCH) => {}
             Err(e) => return Err(io::Error::new(e.kind(), format!("thread {name}: {e}"))),
         }
     }
