@@ -12,14 +12,12 @@ mod common;
 use common::*;
 
 use fovea::calib::Calibration;
-use fovea::frame::{Frame, FramePool};
 use fovea::net::config::NetConfig;
 use fovea::net::{
     loopback_locator, open_session, subscriber_config, Clock, NetCamera, PublishOptions, ViewHeader,
 };
 use fovea::pipeline::{Pipeline, Stats};
-use fovea::source::pattern::{PatternSource, PatternSpec};
-use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
+use fovea::source::{FrameSource, StreamInfo};
 use fovea::view::ViewConfig;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -38,46 +36,6 @@ fn views() -> ViewConfig {
          (adwaf: (rmax_px: 48.0), kind: Whole())])",
     )
     .unwrap()
-}
-
-/// A test pattern at most every `every` (a camera's pace, not the CPU's).
-struct Paced {
-    inner: PatternSource,
-    every: Duration,
-    last: Option<Instant>,
-}
-
-impl FrameSource for Paced {
-    fn stream(&self) -> &StreamInfo {
-        self.inner.stream()
-    }
-    fn start(&mut self) -> Result<(), SourceError> {
-        self.inner.start()
-    }
-    fn stop(&mut self) -> Result<(), SourceError> {
-        self.inner.stop()
-    }
-    fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
-        if let Some(t) = self.last {
-            if let Some(left) = self.every.checked_sub(t.elapsed()) {
-                std::thread::sleep(left);
-            }
-        }
-        self.last = Some(Instant::now());
-        self.inner.next_frame(pool, timeout)
-    }
-    fn stats(&self) -> SourceStats {
-        self.inner.stats()
-    }
-}
-
-fn pattern(spec: &str, every: Duration) -> Box<dyn FrameSource> {
-    let spec: PatternSpec = spec.parse().unwrap();
-    Box::new(Paced {
-        inner: PatternSource::new(spec).unwrap(),
-        every,
-        last: None,
-    })
 }
 
 /// The daemon side: a session listening on a free loopback port, and its endpoint.

@@ -27,7 +27,8 @@ use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
 use fovea::net::{
     loopback_locator, shorten_zenoh_slices, subscriber_config, tune_publisher, Clock, NetCamera,
-    PublishOptions, ViewHeader, LOCAL_SUBSCRIBER_RUNTIME, RUNTIME_ENV, SUBSCRIBER_SLICE_US,
+    PublishOptions, ViewHeader, LOCAL_SUBSCRIBER_RUNTIME, PUBLISHER_SLICE_US, RUNTIME_ENV,
+    SUBSCRIBER_SLICE_US,
 };
 use fovea::pipeline::{Event, Pipeline};
 use fovea::remap::PixelKind;
@@ -101,6 +102,12 @@ pub struct NetArgs {
     /// share the publisher's Zenoh threads.
     #[arg(long, default_value_t = SUBSCRIBER_SLICE_US)]
     subscriber_slice_us: u32,
+    /// The scheduler slice of the publisher's delivery threads, µs: its Zenoh threads, the
+    /// sink's thread and each view's lane (what the daemon does, `network.
+    /// scheduler_slice_us`; 0: the kernel's default). With `--placement in` the
+    /// subscribers share the publisher's Zenoh threads, so theirs too.
+    #[arg(long, default_value_t = PUBLISHER_SLICE_US)]
+    publisher_slice_us: u32,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -215,6 +222,9 @@ struct Run {
     /// The scheduler slice of the out-of-process subscribers' Zenoh threads, µs (`None`:
     /// the kernel's default, or subscribers in process).
     subscriber_slice_us: Option<u32>,
+    /// The scheduler slice of the publisher's delivery threads, µs (`None`: the kernel's
+    /// default, or the in-process channel).
+    publisher_slice_us: Option<u32>,
 }
 
 fn loadavg() -> f64 {
@@ -564,13 +574,17 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             let session = zenoh::open(config)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("the publisher's session: {e}"))?;
+            if args.publisher_slice_us > 0 {
+                shorten_zenoh_slices(args.publisher_slice_us)
+                    .context("--publisher-slice-us: the publisher's Zenoh threads")?;
+            }
             let endpoint = if args.link == Link::Unix {
                 listen
             } else {
                 loopback_locator(&session)
                     .context("the publisher's session has no loopback locator")?
             };
-            let camera = NetCamera::declare(
+            let mut camera = NetCamera::declare(
                 &session,
                 "bench",
                 calib,
@@ -582,6 +596,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
                     ..PublishOptions::default()
                 },
             )?;
+            camera
+                .set_scheduler_slice(args.publisher_slice_us)
+                .context("--publisher-slice-us")?;
             let sink = camera.sink();
             figures = Some(sink.figures());
             builder = builder.sink(Box::new(sink));
@@ -701,6 +718,8 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         subscriber_runtime: args.subscriber_runtime.value().map(String::from),
         subscriber_slice_us: (case.placement == Placement::Out && args.subscriber_slice_us > 0)
             .then_some(args.subscriber_slice_us),
+        publisher_slice_us: (case.transport != Transport::Channel && args.publisher_slice_us > 0)
+            .then_some(args.publisher_slice_us),
     })
 }
 
@@ -740,6 +759,14 @@ pub fn run(args: NetArgs) -> Result<()> {
         args.fps.is_finite() && (0.0..=1000.0).contains(&args.fps),
         "--fps must be 0 (as recorded) to 1000"
     );
+    for (flag, us) in [
+        ("--subscriber-slice-us", args.subscriber_slice_us),
+        ("--publisher-slice-us", args.publisher_slice_us),
+    ] {
+        if let Some(p) = fovea::net::slice::slice_problem(us) {
+            anyhow::bail!("{flag}: {p}");
+        }
+    }
     let transports = parse_list(
         "--transports",
         &args.transports,
@@ -886,7 +913,7 @@ pub fn run(args: NetArgs) -> Result<()> {
          the sink's channel dropped; whole split into (publication → the sink's send, the \
          send → receive) p50; in place = views sent from the shared memory they were \
          rendered in; Zenoh subscribers over {}, runtime {}, out-of-process subscribers' \
-         scheduler slice {}\n{}{losses}",
+         scheduler slice {}, the publisher's delivery threads' {}\n{}{losses}",
         args.subscribers,
         args.frames,
         if args.link == Link::Unix {
@@ -897,12 +924,17 @@ pub fn run(args: NetArgs) -> Result<()> {
         runtime.map_or("Zenoh's defaults".to_string(), |r| format!(
             "{RUNTIME_ENV}={r}"
         )),
-        match args.subscriber_slice_us {
-            0 => "the kernel's default".to_string(),
-            us => format!("{us} µs"),
-        },
+        slice_text(args.subscriber_slice_us),
+        slice_text(args.publisher_slice_us),
         table(&rows)
     ))
+}
+
+fn slice_text(us: u32) -> String {
+    match us {
+        0 => "the kernel's default".to_string(),
+        us => format!("{us} µs"),
+    }
 }
 
 #[cfg(test)]

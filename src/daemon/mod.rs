@@ -208,6 +208,8 @@ struct NetCtx<'a> {
     session: &'a zenoh::Session,
     publish: &'a crate::net::PublishOptions,
     ros: Option<&'a crate::net::ros::RosConfig>,
+    /// The delivery threads' scheduler slice, µs (`network.scheduler_slice_us`).
+    slice_us: u32,
 }
 
 /// Declare (once) and configure a camera's publishing before its pipeline starts.
@@ -220,6 +222,7 @@ fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
             n.configure(&cam.checked.calibration, &cam.checked.views);
             n.set_clock(clock);
             n.set_ros(ctx.ros.cloned());
+            set_slice(&cam.checked.config.name, n, ctx.slice_us);
         }
         None => match crate::net::NetCamera::declare(
             ctx.session,
@@ -241,6 +244,7 @@ fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
                     }
                 );
                 n.set_ros(ctx.ros.cloned());
+                set_slice(cam.name(), &mut n, ctx.slice_us);
                 cam.net = Some(n);
             }
             Err(e) => tracing::error!(
@@ -249,6 +253,15 @@ fn prepare_net(cam: &mut Camera, net: Option<&NetCtx<'_>>) {
                 Chain(&e)
             ),
         },
+    }
+}
+
+/// The configured slice for a camera's delivery threads (validated with the section, so a
+/// refusal here is only logged).
+#[cfg(feature = "zenoh")]
+fn set_slice(camera: &str, n: &mut crate::net::NetCamera, us: u32) {
+    if let Err(e) = n.set_scheduler_slice(us) {
+        tracing::warn!("camera {camera}: network.scheduler_slice_us: {e}");
     }
 }
 
@@ -376,6 +389,7 @@ impl Daemon {
                 DaemonError::Network(crate::net::NetError::Session(Chain(&e).to_string()))
             })?;
             let session = crate::net::open_session(config).map_err(DaemonError::Network)?;
+            crate::net::slice::shorten_publisher_zenoh_threads(net.scheduler_slice_us);
             tracing::info!(
                 "network: Zenoh session {} listening on {}",
                 session.zid(),
@@ -410,6 +424,12 @@ impl Daemon {
                     .network
                     .as_ref()
                     .and_then(|n| n.ros.as_ref()),
+                slice_us: self
+                    .config
+                    .config
+                    .network
+                    .as_ref()
+                    .map_or(crate::net::PUBLISHER_SLICE_US, |n| n.scheduler_slice_us),
             });
             for cam in &mut self.cameras {
                 #[cfg(feature = "zenoh")]

@@ -54,6 +54,11 @@ pub struct NetConfig {
     pub access: Option<AccessConfig>,
     /// Also publish each view as a ROS 2 `sensor_msgs/msg/Image` (rmw_zenoh's scheme).
     pub ros: Option<crate::net::ros::RosConfig>,
+    /// The scheduler slice, µs, of the threads that deliver samples: Zenoh's runtime
+    /// threads, each camera's sink thread and view lanes ([`crate::net::slice`]). Default
+    /// [`crate::net::PUBLISHER_SLICE_US`] (100, the kernel's minimum); 0 leaves their
+    /// scheduling alone; else 100 to 100000. Gives no thread more CPU, only sooner.
+    pub scheduler_slice_us: u32,
 }
 
 impl Default for NetConfig {
@@ -65,6 +70,7 @@ impl Default for NetConfig {
             password_file: None,
             access: None,
             ros: None,
+            scheduler_slice_us: crate::net::PUBLISHER_SLICE_US,
         }
     }
 }
@@ -369,6 +375,9 @@ impl NetConfig {
                 }
                 other => invalid("ros", other.to_string()),
             })?;
+        }
+        if let Some(p) = crate::net::slice::slice_problem(self.scheduler_slice_us) {
+            return Err(invalid("scheduler_slice_us", p));
         }
         Ok(())
     }
@@ -745,6 +754,27 @@ mod tests {
         )
         .unwrap();
         assert!(c.expose && c.tls.unwrap().client_auth);
+        assert_eq!(c.scheduler_slice_us, crate::net::PUBLISHER_SLICE_US);
         assert!(ron::from_str::<NetConfig>("(exposed: true)").is_err());
+    }
+
+    #[test]
+    fn the_scheduler_slice_is_checked_and_names_its_field() {
+        for us in [0, 100, 2000, 100_000] {
+            let c: NetConfig = ron::from_str(&format!("(scheduler_slice_us: {us})")).unwrap();
+            assert_eq!(c.scheduler_slice_us, us);
+            c.validate().unwrap();
+        }
+        for us in [1, 99, 100_001] {
+            let c = NetConfig {
+                scheduler_slice_us: us,
+                ..NetConfig::default()
+            };
+            let e = c.validate().unwrap_err().to_string();
+            assert!(
+                e.contains("scheduler_slice_us") && e.contains(&us.to_string()),
+                "{e}"
+            );
+        }
     }
 }

@@ -28,4 +28,4 @@ pub use sink::{
     NetError, PublishOptions, SinkFigures, SinkFiguresHandle, ZenohSink, LOCAL_SUBSCRIBER_RUNTIME,
     RUNTIME_ENV,
 };
-pub use slice::{shorten_zenoh_slices, SUBSCRIBER_SLICE_US};
+pub use slice::{shorten_zenoh_slices, PUBLISHER_SLICE_US, SUBSCRIBER_SLICE_US};

@@ -443,6 +443,8 @@ pub struct NetCamera {
     _info: Queryable<()>,
     /// Also publish each view as a ROS 2 image ([`super::ros`]).
     ros: Option<super::ros::RosConfig>,
+    /// The scheduler slice of the sink's delivery threads, µs ([`super::slice`]).
+    slice_us: u32,
 }
 
 fn declare_publisher(
@@ -536,6 +538,7 @@ impl NetCamera {
             stats,
             _info: info,
             ros: None,
+            slice_us: super::slice::PUBLISHER_SLICE_US,
         })
     }
 
@@ -543,6 +546,18 @@ impl NetCamera {
     /// (the `ros` part of the network section), from the next pipeline on.
     pub fn set_ros(&mut self, ros: Option<super::ros::RosConfig>) {
         self.ros = ros;
+    }
+
+    /// The scheduler slice, µs, of the threads that deliver this camera's samples — the
+    /// sink's thread, each view's lane and (process-wide) Zenoh's runtime threads — from
+    /// the next pipeline on ([`super::slice`]; the `network` section's
+    /// `scheduler_slice_us`). Default [`PUBLISHER_SLICE_US`](super::PUBLISHER_SLICE_US);
+    /// 0 leaves their scheduling alone. Fails (and keeps the slice it had) outside 100 to
+    /// 100000 µs.
+    pub fn set_scheduler_slice(&mut self, us: u32) -> std::io::Result<()> {
+        super::slice::check(us)?;
+        self.slice_us = us;
+        Ok(())
     }
 
     /// A sink for the camera's next pipeline.
@@ -565,6 +580,8 @@ impl NetCamera {
             calibration_hash: lock(&self.state).current.calibration_hash,
             counts: Arc::new(Counts::default()),
             ros: self.ros.clone(),
+            slice_us: self.slice_us,
+            sliced: false,
         }
     }
 
@@ -879,6 +896,9 @@ pub struct ZenohSink {
     calibration_hash: u64,
     counts: Arc<Counts>,
     ros: Option<super::ros::RosConfig>,
+    /// The delivery threads' scheduler slice, µs, and whether this sink's thread has it.
+    slice_us: u32,
+    sliced: bool,
 }
 
 /// A status change as JSON (`{"status": "streaming", …}`).
@@ -1100,6 +1120,13 @@ impl Sink for ZenohSink {
     }
 
     fn consume(&mut self, item: SinkItem) -> Result<(), SinkError> {
+        if !self.sliced {
+            // On the sink's thread, once (the lanes it starts inherit the slice); Zenoh's
+            // threads again, for those started since the session opened.
+            self.sliced = true;
+            super::slice::shorten_delivery_thread(self.slice_us, "the Zenoh sink's thread");
+            super::slice::shorten_publisher_zenoh_threads(self.slice_us);
+        }
         match item {
             SinkItem::View(frame) => self.view(&frame),
             SinkItem::Status(s) => {

@@ -1,19 +1,32 @@
-//! A client on the daemon's host: its Zenoh threads ask Linux for a short scheduler slice,
-//! so a sample's wake-up takes a core at once even while the daemon renders on all of them.
+//! Short scheduler slices for the threads that deliver samples, on both ends of the host.
 //!
 //! Linux's EEVDF scheduler (6.6 on; custom slices from 6.12) lets a thread of the normal
 //! policy ask for a shorter slice with `sched_setattr` (`sched_runtime`, 0.1–100 ms; no
 //! privilege needed, no more CPU than its fair share): its virtual deadlines come sooner,
 //! so when it wakes it preempts a thread that is in the middle of a longer slice instead of
-//! waiting for it. On the daemon's two cores a subscriber's receive thread is woken while
-//! both are still rendering the frame's other views; with the kernel's default slice
-//! (0.75 ms scaled by the core count) it waits for one of them. Measured in `fovea bench
-//! net` (README, "A client on the daemon's host").
+//! waiting for it. On the daemon's two cores a view's delivery — the Zenoh sink's thread,
+//! the view's lane, Zenoh's transmit thread, then each subscriber's receive thread — is
+//! woken while both cores are still rendering the frame's other views; with the kernel's
+//! default slice (0.75 ms scaled by the core count) every hop waits for one of them.
+//!
+//! - A client on the daemon's host calls [`shorten_zenoh_slices`] once its session is open
+//!   ([`SUBSCRIBER_SLICE_US`]).
+//! - The daemon does it for its own delivery threads ([`PUBLISHER_SLICE_US`], the
+//!   `network` section's `scheduler_slice_us`): its Zenoh runtime threads (when the session
+//!   opens and again when a camera's sink starts), the Zenoh sink's thread and each view's
+//!   lane ([`NetCamera::set_scheduler_slice`](super::NetCamera::set_scheduler_slice)). The
+//!   rendering threads keep the kernel's default: they do the long work.
+//!
+//! Measured in `fovea bench net` (README, "A client on the daemon's host" and the figures
+//! of 24 Dec).
 
 use std::io;
 
-/// The slice [`shorten_zenoh_slices`] asks for by default, µs (the kernel's minimum).
+/// The slice a client's Zenoh threads should ask for, µs (the kernel's minimum).
 pub const SUBSCRIBER_SLICE_US: u32 = 100;
+
+/// The slice of the daemon's delivery threads by default, µs (the kernel's minimum).
+pub const PUBLISHER_SLICE_US: u32 = 100;
 
 /// The prefixes of the names of Zenoh's runtime threads (`net-0`, `rx-0`, `tx-0`,
 /// `acc-0`, `app-0`).
@@ -108,22 +121,49 @@ fn threads(prefixes: &[&str]) -> io::Result<Vec<(i64, String)>> {
     Ok(out)
 }
 
+/// What is wrong with a slice of `us` µs: `None` for 0 (the kernel's default) and for
+/// 100 to 100000 µs (what the kernel accepts).
+pub fn slice_problem(us: u32) -> Option<String> {
+    if us != 0 && !(100..=100_000).contains(&us) {
+        return Some(format!(
+            "a scheduler slice of {us} µs: expected 100 to 100000 (or 0: the default)"
+        ));
+    }
+    None
+}
+
+pub(crate) fn check(us: u32) -> io::Result<()> {
+    match slice_problem(us) {
+        Some(p) => Err(io::Error::new(io::ErrorKind::InvalidInput, p)),
+        None => Ok(()),
+    }
+}
+
+/// Thread `tid` on a slice of `us` µs, keeping its policy and nice value; `false` when it
+/// runs under another policy (real-time, idle), which is left alone.
+fn shorten(tid: i64, us: u32) -> io::Result<bool> {
+    let mut a = get(tid)?;
+    if a.policy != SCHED_OTHER && a.policy != SCHED_BATCH {
+        return Ok(false);
+    }
+    a.size = std::mem::size_of::<SchedAttr>() as u32;
+    a.runtime = u64::from(us) * 1000;
+    a.flags = 0;
+    set(tid, &a).map(|()| true)
+}
+
 /// Ask for a slice of `us` µs (0.1–100 ms; 0: back to the kernel's default) for every
 /// thread of Zenoh's runtimes in this process, keeping each thread's policy and nice
 /// value; threads of another policy (real-time, idle) are left alone. Call it once the
-/// process's first Zenoh session is open (Zenoh starts its threads then). Returns the
-/// threads changed, as (tid, name).
+/// process's first Zenoh session is open (Zenoh starts its threads then; the threads a
+/// runtime thread starts later inherit its slice). Returns the threads changed, as
+/// (tid, name).
 ///
 /// Fails when there is no Zenoh thread yet, when `us` is out of range, or when the kernel
 /// refuses (a kernel before 3.14 has no `sched_setattr`; one before 6.12 accepts the value
 /// and ignores it).
 pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
-    if us != 0 && !(100..=100_000).contains(&us) {
-        return Err(io::Error::new(
-            io::ErrorKind::InvalidInput,
-            format!("a scheduler slice of {us} µs: expected 100 to 100000 (or 0: the default)"),
-        ));
-    }
+    check(us)?;
     let found = threads(&ZENOH_THREADS)?;
     if found.is_empty() {
         return Err(io::Error::new(
@@ -133,16 +173,7 @@ pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
     }
     let mut changed = Vec::new();
     for (tid, name) in found {
-        let shortened = get(tid).and_then(|mut a| {
-            if a.policy != SCHED_OTHER && a.policy != SCHED_BATCH {
-                return Ok(false);
-            }
-            a.size = std::mem::size_of::<SchedAttr>() as u32;
-            a.runtime = u64::from(us) * 1000;
-            a.flags = 0;
-            set(tid, &a).map(|()| true)
-        });
-        match shortened {
+        match shorten(tid, us) {
             Ok(true) => changed.push((tid, name)),
             Ok(false) => {}
             // Ended since it was listed.
@@ -151,6 +182,47 @@ pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
         }
     }
     Ok(changed)
+}
+
+/// Put the calling thread on a slice of `us` µs (0: the kernel's default), keeping its
+/// policy and nice value (a thread of another policy is left alone: `Ok(false)`).
+pub fn shorten_this_threads_slice(us: u32) -> io::Result<bool> {
+    check(us)?;
+    // SAFETY: gettid has no preconditions.
+    let tid = unsafe { libc::syscall(libc::SYS_gettid) };
+    shorten(tid, us)
+}
+
+/// [`shorten_this_threads_slice`] for one of the daemon's delivery threads, `what`: a
+/// refusal is logged, once per process, and changes nothing else (the thread keeps the
+/// kernel's slice). `us == 0` leaves the thread alone.
+pub(crate) fn shorten_delivery_thread(us: u32, what: &str) {
+    if us == 0 {
+        return;
+    }
+    if let Err(e) = shorten_this_threads_slice(us) {
+        warn_once(&format!("{what}: kept the kernel's scheduler slice ({e})"));
+    }
+}
+
+/// [`shorten_zenoh_slices`] for the daemon's Zenoh threads, logged like
+/// [`shorten_delivery_thread`]; `us == 0` leaves them alone.
+pub(crate) fn shorten_publisher_zenoh_threads(us: u32) {
+    if us == 0 {
+        return;
+    }
+    if let Err(e) = shorten_zenoh_slices(us) {
+        warn_once(&format!(
+            "Zenoh's threads: kept the kernel's scheduler slice ({e})"
+        ));
+    }
+}
+
+fn warn_once(message: &str) {
+    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+    if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
+        tracing::warn!("{message}");
+    }
 }
 
 #[cfg(test)]
@@ -167,17 +239,26 @@ mod tests {
     }
 
     #[test]
-    fn a_custom_slice_reads_back_on_a_kernel_that_keeps_it() {
+    fn a_custom_slice_reads_back_on_a_kernel_that_keeps_it_and_new_threads_inherit_it() {
         // On a thread of its own, so the test's thread keeps its scheduling.
         std::thread::spawn(|| {
+            assert!(shorten_this_threads_slice(250).unwrap());
             // SAFETY: gettid has no preconditions.
             let tid = unsafe { libc::syscall(libc::SYS_gettid) };
-            let mut a = get(tid).unwrap();
-            a.size = std::mem::size_of::<SchedAttr>() as u32;
-            a.runtime = 250_000;
-            set(tid, &a).unwrap();
-            let expected = if kernel_keeps_custom_slices() { 250 } else { 0 };
-            assert_eq!(slice_us(tid).unwrap(), expected);
+            let keeps = kernel_keeps_custom_slices();
+            assert_eq!(slice_us(tid).unwrap(), if keeps { 250 } else { 0 });
+            // What the docs count on for the Zenoh threads a runtime thread starts later.
+            let child = std::thread::spawn(|| {
+                // SAFETY: gettid has no preconditions.
+                slice_us(unsafe { libc::syscall(libc::SYS_gettid) }).unwrap()
+            })
+            .join()
+            .unwrap();
+            if keeps {
+                assert_eq!(child, 250);
+            }
+            let e = shorten_this_threads_slice(99).unwrap_err();
+            assert_eq!(e.kind(), io::ErrorKind::InvalidInput, "{e}");
         })
         .join()
         .unwrap();

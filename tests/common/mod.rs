@@ -3,7 +3,11 @@
 #![allow(dead_code)]
 
 use assert_cmd::Command;
+use fovea::frame::{Frame, FramePool};
+use fovea::source::pattern::{PatternSource, PatternSpec};
+use fovea::source::{FrameSource, SourceError, SourceStats, StreamInfo};
 use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
 
 /// A path in the source tree.
 pub fn repo(rel: &str) -> PathBuf {
@@ -80,4 +84,44 @@ pub fn venv_python(modules: &str, packages: &str) -> PathBuf {
         String::from_utf8_lossy(&check.stderr)
     );
     py
+}
+
+/// A test pattern at most every `every` (a camera's pace, not the CPU's).
+pub struct Paced {
+    inner: PatternSource,
+    every: Duration,
+    last: Option<Instant>,
+}
+
+impl FrameSource for Paced {
+    fn stream(&self) -> &StreamInfo {
+        self.inner.stream()
+    }
+    fn start(&mut self) -> Result<(), SourceError> {
+        self.inner.start()
+    }
+    fn stop(&mut self) -> Result<(), SourceError> {
+        self.inner.stop()
+    }
+    fn next_frame(&mut self, pool: &FramePool, timeout: Duration) -> Result<Frame, SourceError> {
+        if let Some(t) = self.last {
+            if let Some(left) = self.every.checked_sub(t.elapsed()) {
+                std::thread::sleep(left);
+            }
+        }
+        self.last = Some(Instant::now());
+        self.inner.next_frame(pool, timeout)
+    }
+    fn stats(&self) -> SourceStats {
+        self.inner.stats()
+    }
+}
+
+pub fn pattern(spec: &str, every: Duration) -> Box<dyn FrameSource> {
+    let spec: PatternSpec = spec.parse().unwrap();
+    Box::new(Paced {
+        inner: PatternSource::new(spec).unwrap(),
+        every,
+        last: None,
+    })
 }
