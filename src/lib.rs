@@ -114,6 +114,7 @@ pub mod attention;
 pub mod bench;
 pub mod calib;
 pub mod config;
+pub mod cpu_latency;
 #[cfg(feature = "daemon")]
 pub mod daemon;
 pub mod data;

@@ -299,6 +299,21 @@ fn check_accepts_the_example_and_names_file_line_camera_and_field() {
         )),
         "{text}"
     );
+    // A daemon-wide value out of range: the line and the field.
+    std::fs::write(
+        &good,
+        good_text.replace(
+            "stats_interval_s: 0.5,",
+            "stats_interval_s: 0.5,\n    cpu_latency_us: Some(2000000),",
+        ),
+    )
+    .unwrap();
+    let (ok, text) = check(&good);
+    assert!(!ok);
+    assert!(
+        text.contains("cpu_latency_us: 2000000 is out of range: expected 0 to 1000000 µs"),
+        "{text}"
+    );
     // A calibration that is not there: the camera and the file.
     std::fs::write(
         &good,
@@ -716,6 +731,42 @@ fn corrupt_frames_do_not_stop_the_daemon() {
     });
     assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
     assert!(!d.log().contains("panicked"), "{}", d.log());
+}
+
+/// `cpu_latency_us`: held from the start (where the device may be written: as root) and
+/// withdrawn when the daemon exits; elsewhere the log says why and the camera runs anyway.
+#[test]
+fn a_cpu_latency_request_is_held_while_the_daemon_runs_and_withdrawn_after() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(dir.path(), &recording(), None, ONE_VIEW);
+    let text = std::fs::read_to_string(&cfg).unwrap().replace(
+        "stats_interval_s: 0.5,",
+        "stats_interval_s: 0.5,\n    cpu_latency_us: Some(9),",
+    );
+    std::fs::write(&cfg, text).unwrap();
+    let mut d = Daemon::start(dir.path(), &cfg, &[], None);
+    d.wait_for("READY=1", |m, _| count(m, "READY=1") == 1);
+    let held = d
+        .log()
+        .contains("cpu_latency_us: the host's cores wake within 9 µs");
+    if held {
+        assert!(fovea::cpu_latency::current_us().unwrap() <= 9);
+    } else {
+        let log = d.log();
+        assert!(
+            log.contains("cpu_latency_us: cannot hold a CPU wake-up latency of 9 µs")
+                && log.contains("running without it"),
+            "{log}"
+        );
+    }
+    assert_eq!(d.terminate(), 0, "log:\n{}", d.log());
+    if held {
+        assert_ne!(
+            fovea::cpu_latency::current_us().unwrap(),
+            9,
+            "withdrawn at exit"
+        );
+    }
 }
 
 /// PNG snapshots: the views of every N-th frame as complete PNG files, only the views

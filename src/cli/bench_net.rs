@@ -108,6 +108,11 @@ pub struct NetArgs {
     /// subscribers share the publisher's Zenoh threads, so theirs too.
     #[arg(long, default_value_t = PUBLISHER_SLICE_US)]
     publisher_slice_us: u32,
+    /// Hold a CPU wake-up latency request of this many µs for the whole bench (the
+    /// daemon's `cpu_latency_us`, fovea::cpu_latency; needs write access to
+    /// /dev/cpu_dma_latency). Default: none.
+    #[arg(long)]
+    cpu_latency_us: Option<u32>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -225,6 +230,8 @@ struct Run {
     /// The scheduler slice of the publisher's delivery threads, µs (`None`: the kernel's
     /// default, or the in-process channel).
     publisher_slice_us: Option<u32>,
+    /// The CPU wake-up latency request held during the run, µs (`None`: none).
+    cpu_latency_us: Option<u32>,
 }
 
 fn loadavg() -> f64 {
@@ -720,6 +727,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             .then_some(args.subscriber_slice_us),
         publisher_slice_us: (case.transport != Transport::Channel && args.publisher_slice_us > 0)
             .then_some(args.publisher_slice_us),
+        cpu_latency_us: args.cpu_latency_us,
     })
 }
 
@@ -767,6 +775,12 @@ pub fn run(args: NetArgs) -> Result<()> {
             anyhow::bail!("{flag}: {p}");
         }
     }
+    // Held until the bench returns.
+    let _cpu_latency = args
+        .cpu_latency_us
+        .map(fovea::cpu_latency::CpuLatencyRequest::hold)
+        .transpose()
+        .context("--cpu-latency-us")?;
     let transports = parse_list(
         "--transports",
         &args.transports,
@@ -913,7 +927,7 @@ pub fn run(args: NetArgs) -> Result<()> {
          the sink's channel dropped; whole split into (publication → the sink's send, the \
          send → receive) p50; in place = views sent from the shared memory they were \
          rendered in; Zenoh subscribers over {}, runtime {}, out-of-process subscribers' \
-         scheduler slice {}, the publisher's delivery threads' {}\n{}{losses}",
+         scheduler slice {}, the publisher's delivery threads' {}{}\n{}{losses}",
         args.subscribers,
         args.frames,
         if args.link == Link::Unix {
@@ -926,6 +940,9 @@ pub fn run(args: NetArgs) -> Result<()> {
         )),
         slice_text(args.subscriber_slice_us),
         slice_text(args.publisher_slice_us),
+        args.cpu_latency_us.map_or(String::new(), |us| format!(
+            ", a CPU wake-up latency request of {us} µs held"
+        )),
         table(&rows)
     ))
 }

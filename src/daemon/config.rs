@@ -54,6 +54,14 @@ pub struct DaemonConfig {
     /// before the daemon exits with an error (1..=600).
     #[serde(default = "default_stop_timeout")]
     pub stop_timeout_s: f64,
+    /// Hold a CPU wake-up latency request of this many µs (Linux PM QoS,
+    /// `/dev/cpu_dma_latency`; [`crate::cpu_latency`]) while the daemon runs: the host's
+    /// idle cores stay in states that wake that fast (0: they poll), for lower latency at
+    /// the cost of power. `None` (default): no request. 0..=1000000. Needs root or write
+    /// access to the device; without it the daemon logs why and runs without. Read at
+    /// start, like `network`.
+    #[serde(default)]
+    pub cpu_latency_us: Option<u32>,
     /// The cameras, each its own pipeline (a stereo head has two). At least one.
     pub cameras: Vec<CameraConfig>,
     /// Publishing over Zenoh (feature `zenoh`): one session for the daemon, listening on
@@ -369,6 +377,20 @@ pub fn check(
                 format!("{v} is out of range: expected {lo} to {hi} seconds"),
             ));
         }
+    }
+    if let Some(us) = config
+        .cpu_latency_us
+        .filter(|&us| us > crate::cpu_latency::MAX_US)
+    {
+        return Err(at(
+            &config,
+            None,
+            "cpu_latency_us",
+            format!(
+                "{us} is out of range: expected 0 to {} µs",
+                crate::cpu_latency::MAX_US
+            ),
+        ));
     }
     #[cfg(feature = "zenoh")]
     if let Some(problem) = network_problem(&config) {

@@ -383,6 +383,19 @@ impl Daemon {
     /// Run until `signals.terminate` (or every camera's source has ended), then stop every
     /// camera; reload on `signals.reload`.
     pub fn run(mut self, signals: &Signals) -> Result<(), DaemonError> {
+        // Held until `run` returns.
+        let _cpu_latency = self.config.config.cpu_latency_us.and_then(|us| {
+            match crate::cpu_latency::CpuLatencyRequest::hold(us) {
+                Ok(r) => {
+                    tracing::info!("cpu_latency_us: the host's cores wake within {us} µs");
+                    Some(r)
+                }
+                Err(e) => {
+                    tracing::error!("cpu_latency_us: {}; running without it", Chain(&e));
+                    None
+                }
+            }
+        });
         #[cfg(feature = "zenoh")]
         if let Some(net) = &self.config.config.network {
             let config = net.zenoh_config().map_err(|e| {
@@ -607,6 +620,10 @@ impl Daemon {
                  next start"
             );
             done.push("network unchanged until restart".into());
+        }
+        if new.config.cpu_latency_us != self.config.config.cpu_latency_us {
+            tracing::warn!("cpu_latency_us changed: it takes effect at the daemon's next start");
+            done.push("cpu_latency_us unchanged until restart".into());
         }
         if new.config.log_level != self.config.config.log_level {
             if let Some(f) = &self.log_level {
