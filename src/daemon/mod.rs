@@ -200,6 +200,10 @@ pub struct Daemon {
     /// The daemon's one Zenoh session (the `network` section), opened by `run`.
     #[cfg(feature = "zenoh")]
     session: Option<zenoh::Session>,
+    /// The delivery threads' scheduler slice of the started session, µs
+    /// (`network.scheduler_slice_us` at start, like the rest of the section).
+    #[cfg(feature = "zenoh")]
+    slice_us: u32,
 }
 
 /// What a camera's start needs of the daemon's network: its session and what to publish.
@@ -359,6 +363,8 @@ impl Daemon {
             on_start: None,
             #[cfg(feature = "zenoh")]
             session: None,
+            #[cfg(feature = "zenoh")]
+            slice_us: crate::net::PUBLISHER_SLICE_US,
         }
     }
 
@@ -403,6 +409,7 @@ impl Daemon {
             })?;
             let session = crate::net::open_session(config).map_err(DaemonError::Network)?;
             crate::net::slice::shorten_publisher_zenoh_threads(net.scheduler_slice_us);
+            self.slice_us = net.scheduler_slice_us;
             tracing::info!(
                 "network: Zenoh session {} listening on {}",
                 session.zid(),
@@ -437,12 +444,7 @@ impl Daemon {
                     .network
                     .as_ref()
                     .and_then(|n| n.ros.as_ref()),
-                slice_us: self
-                    .config
-                    .config
-                    .network
-                    .as_ref()
-                    .map_or(crate::net::PUBLISHER_SLICE_US, |n| n.scheduler_slice_us),
+                slice_us: self.slice_us,
             });
             for cam in &mut self.cameras {
                 #[cfg(feature = "zenoh")]
