@@ -261,6 +261,14 @@ fn check(config: &Path) -> (bool, String) {
     )
 }
 
+/// `--check` of `config` rewritten as `text`, which it must refuse: what it printed.
+fn refused(config: &Path, text: String) -> String {
+    std::fs::write(config, text).unwrap();
+    let (ok, printed) = check(config);
+    assert!(!ok, "accepted:\n{printed}");
+    printed
+}
+
 #[test]
 fn check_accepts_the_example_and_names_file_line_camera_and_field() {
     let (ok, text) = check(&root().join("systemd/fovea.ron"));
@@ -274,24 +282,19 @@ fn check_accepts_the_example_and_names_file_line_camera_and_field() {
     let good_text = std::fs::read_to_string(&good).unwrap();
 
     // An unknown field: file:line:column.
-    std::fs::write(&good, good_text.replace("views:", "veiws:")).unwrap();
-    let (ok, text) = check(&good);
-    assert!(!ok);
+    let text = refused(&good, good_text.replace("views:", "veiws:"));
     assert!(
         text.contains(&format!("{}:7:", good.display())) && text.contains("veiws"),
         "{text}"
     );
     // A value out of range: the line, the camera and the field.
-    std::fs::write(
+    let text = refused(
         &good,
         good_text.replace(
             "record: None",
             "record: Some((dir: \"rec\", segment_mb: 4, budget_mb: 5))",
         ),
-    )
-    .unwrap();
-    let (ok, text) = check(&good);
-    assert!(!ok);
+    );
     assert!(
         text.contains(&format!(
             "{}:8: camera 'cam': record.budget_mb: must be at least 2 × segment_mb = 8",
@@ -299,29 +302,23 @@ fn check_accepts_the_example_and_names_file_line_camera_and_field() {
         )),
         "{text}"
     );
-    // A daemon-wide value out of range: the line and the field.
-    std::fs::write(
+    // A daemon-wide value out of range: the field.
+    let text = refused(
         &good,
         good_text.replace(
             "stats_interval_s: 0.5,",
             "stats_interval_s: 0.5,\n    cpu_latency_us: Some(2000000),",
         ),
-    )
-    .unwrap();
-    let (ok, text) = check(&good);
-    assert!(!ok);
+    );
     assert!(
         text.contains("cpu_latency_us: 2000000 is out of range: expected 0 to 1000000 µs"),
         "{text}"
     );
     // A calibration that is not there: the camera and the file.
-    std::fs::write(
+    let text = refused(
         &good,
         good_text.replace("example-waf.ron", "no-such-calibration.ron"),
-    )
-    .unwrap();
-    let (ok, text) = check(&good);
-    assert!(!ok);
+    );
     assert!(
         text.contains("camera 'cam': calibration") && text.contains("no-such-calibration.ron"),
         "{text}"

@@ -65,12 +65,7 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
     let sample = got.expect("a sample through the advised runtime within 30 s");
     assert_eq!(sample.payload().to_bytes().as_ref(), b"ping");
     // Zenoh runs with it: its receive tasks are handed over, so no `rx` thread exists.
-    let threads: Vec<String> = std::fs::read_dir("/proc/self/task")
-        .unwrap()
-        .flatten()
-        .filter_map(|t| std::fs::read_to_string(t.path().join("comm")).ok())
-        .map(|c| c.trim().to_string())
-        .collect();
+    let threads: Vec<String> = slices().into_iter().map(|(name, _)| name).collect();
     assert!(
         threads.iter().any(|t| t.starts_with("net-")),
         "a net runtime thread: {threads:?}"

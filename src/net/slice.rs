@@ -46,6 +46,12 @@ struct SchedAttr {
     period: u64,
 }
 
+/// The calling thread's id.
+fn gettid() -> i64 {
+    // SAFETY: gettid has no preconditions.
+    unsafe { libc::syscall(libc::SYS_gettid) }
+}
+
 const SCHED_OTHER: u32 = 0;
 const SCHED_BATCH: u32 = 3;
 
@@ -188,40 +194,34 @@ pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
 /// policy and nice value (a thread of another policy is left alone: `Ok(false)`).
 pub fn shorten_this_threads_slice(us: u32) -> io::Result<bool> {
     check(us)?;
-    // SAFETY: gettid has no preconditions.
-    let tid = unsafe { libc::syscall(libc::SYS_gettid) };
-    shorten(tid, us)
+    shorten(gettid(), us)
 }
 
 /// [`shorten_this_threads_slice`] for one of the daemon's delivery threads, `what`: a
 /// refusal is logged, once per process, and changes nothing else (the thread keeps the
 /// kernel's slice). `us == 0` leaves the thread alone.
 pub(crate) fn shorten_delivery_thread(us: u32, what: &str) {
-    if us == 0 {
-        return;
-    }
-    if let Err(e) = shorten_this_threads_slice(us) {
-        warn_once(&format!("{what}: kept the kernel's scheduler slice ({e})"));
-    }
+    shorten_or_warn(us, what, |us| shorten_this_threads_slice(us).map(drop));
 }
 
 /// [`shorten_zenoh_slices`] for the daemon's Zenoh threads, logged like
 /// [`shorten_delivery_thread`]; `us == 0` leaves them alone.
 pub(crate) fn shorten_publisher_zenoh_threads(us: u32) {
+    shorten_or_warn(us, "Zenoh's threads", |us| {
+        shorten_zenoh_slices(us).map(drop)
+    });
+}
+
+/// Nothing for `us == 0`; else `shorten(us)`, its first refusal in this process logged.
+fn shorten_or_warn(us: u32, what: &str, shorten: impl FnOnce(u32) -> io::Result<()>) {
+    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
     if us == 0 {
         return;
     }
-    if let Err(e) = shorten_zenoh_slices(us) {
-        warn_once(&format!(
-            "Zenoh's threads: kept the kernel's scheduler slice ({e})"
-        ));
-    }
-}
-
-fn warn_once(message: &str) {
-    static WARNED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-    if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
-        tracing::warn!("{message}");
+    if let Err(e) = shorten(us) {
+        if !WARNED.swap(true, std::sync::atomic::Ordering::Relaxed) {
+            tracing::warn!("{what}: kept the kernel's scheduler slice ({e})");
+        }
     }
 }
 
@@ -243,17 +243,13 @@ mod tests {
         // On a thread of its own, so the test's thread keeps its scheduling.
         std::thread::spawn(|| {
             assert!(shorten_this_threads_slice(250).unwrap());
-            // SAFETY: gettid has no preconditions.
-            let tid = unsafe { libc::syscall(libc::SYS_gettid) };
+            let tid = gettid();
             let keeps = kernel_keeps_custom_slices();
             assert_eq!(slice_us(tid).unwrap(), if keeps { 250 } else { 0 });
             // What the docs count on for the Zenoh threads a runtime thread starts later.
-            let child = std::thread::spawn(|| {
-                // SAFETY: gettid has no preconditions.
-                slice_us(unsafe { libc::syscall(libc::SYS_gettid) }).unwrap()
-            })
-            .join()
-            .unwrap();
+            let child = std::thread::spawn(|| slice_us(gettid()).unwrap())
+                .join()
+                .unwrap();
             if keeps {
                 assert_eq!(child, 250);
             }
@@ -266,8 +262,7 @@ mod tests {
 
     #[test]
     fn this_threads_scheduling_reads_back() {
-        // SAFETY: gettid has no preconditions.
-        let tid = unsafe { libc::syscall(libc::SYS_gettid) };
+        let tid = gettid();
         let a = get(tid).unwrap();
         assert!(a.policy == SCHED_OTHER || a.policy == SCHED_BATCH, "{a:?}");
         assert!(slice_us(tid).is_ok());
