@@ -700,12 +700,10 @@ impl PipelineHandle {
 
     /// Subscribe (as [`Pipeline::subscribe`]).
     pub fn subscribe(&self, views: Option<&[&str]>, depth: usize) -> Subscription {
-        let sub = self.publisher.subscribe(
+        self.publisher.subscribe_late(
             views.map(|v| v.iter().map(|s| s.to_string()).collect()),
             depth,
-        );
-        self.publisher.greet(sub.id());
-        sub
+        )
     }
 }
 

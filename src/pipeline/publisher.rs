@@ -15,7 +15,7 @@ use super::sink::{SinkItem, ViewFilter};
 use super::{Event, Status, ViewFrame};
 use crate::remap::PixelAllocator;
 use crossbeam_channel::{bounded, Receiver, Sender, TrySendError};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, Weak};
 
 /// Lock, recovering a poisoned mutex (see the module docs).
@@ -137,6 +137,9 @@ pub(crate) struct Publisher {
     stream: Mutex<Option<crate::source::StreamInfo>>,
     /// The names of the views being published (once known).
     views: Mutex<Option<Vec<String>>>,
+    /// `Stopped` was sent (set with the subscriber list held, so a subscriber either
+    /// was in the list then or is told when it joins, [`subscribe_late`](Publisher::subscribe_late)).
+    stopped: AtomicBool,
 }
 
 /// Per-subscriber drop counts, as the statistics report them.
@@ -166,16 +169,27 @@ impl Publisher {
         views: Option<Vec<String>>,
         depth: usize,
     ) -> Subscription {
+        let (sub, s) = self.subscriber(views, depth);
+        lock(&self.subs).push(s);
+        sub
+    }
+
+    /// A new subscription and its entry for the subscriber list.
+    fn subscriber(
+        self: &Arc<Self>,
+        views: Option<Vec<String>>,
+        depth: usize,
+    ) -> (Subscription, Subscriber) {
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let dropped = Arc::new(AtomicU64::new(0));
         let (feed, rx) = Feed::new(depth, dropped.clone());
-        lock(&self.subs).push(Subscriber { id, views, feed });
-        Subscription {
+        let sub = Subscription {
             id,
             rx,
             dropped,
             publisher: Arc::downgrade(self),
-        }
+        };
+        (sub, Subscriber { id, views, feed })
     }
 
     /// Feed a sink from now on.
@@ -227,25 +241,33 @@ impl Publisher {
         *lock(&self.views) = Some(names);
     }
 
-    /// Send the current stream to subscriber `id` (a late joiner), and the names it asked
-    /// for that are not published.
-    pub(crate) fn greet(&self, id: u64) {
-        let stream = lock(&self.stream).clone();
-        let views = lock(&self.views).clone();
-        let subs = lock(&self.subs);
-        let Some(s) = subs.iter().find(|s| s.id == id) else {
-            return;
-        };
-        if let Some(stream) = stream {
+    /// A subscription made while the pipeline runs (a late joiner): first the current
+    /// stream, then the names it asked for that are not published, and `Stopped` if the
+    /// pipeline has already stopped (so nobody waits for a status that was sent before
+    /// they came). Joined and greeted with the subscriber list held, so no status sent
+    /// meanwhile comes before the greeting or twice.
+    pub(crate) fn subscribe_late(
+        self: &Arc<Self>,
+        views: Option<Vec<String>>,
+        depth: usize,
+    ) -> Subscription {
+        let mut subs = lock(&self.subs);
+        let (sub, s) = self.subscriber(views, depth);
+        if let Some(stream) = lock(&self.stream).clone() {
             s.feed.offer(Event::Status(Status::Streaming(stream)));
         }
-        if let Some(names) = views {
-            let gone = missing(&s.views, &names);
+        if let Some(names) = lock(&self.views).as_ref() {
+            let gone = missing(&s.views, names);
             if !gone.is_empty() {
                 s.feed
                     .offer(Event::Status(Status::ViewsMissing { views: gone }));
             }
         }
+        if self.stopped.load(Ordering::Relaxed) {
+            s.feed.offer(Event::Status(Status::Stopped));
+        }
+        subs.push(s);
+        sub
     }
 
     fn unsubscribe(&self, id: u64) {
@@ -291,9 +313,14 @@ impl Publisher {
 
     /// Send a status event to every subscriber and sink.
     pub(crate) fn status(&self, status: &Status) {
-        for s in lock(&self.subs).iter() {
+        let subs = lock(&self.subs);
+        if *status == Status::Stopped {
+            self.stopped.store(true, Ordering::Relaxed);
+        }
+        for s in subs.iter() {
             s.feed.offer(Event::Status(status.clone()));
         }
+        drop(subs);
         for s in lock(&self.sinks).iter() {
             s.feed.offer(SinkItem::Status(status.clone()));
         }
@@ -356,6 +383,37 @@ mod tests {
     use super::*;
     use crate::pipeline::Status;
     use std::time::Duration;
+
+    #[test]
+    fn a_late_joiner_of_a_stopped_pipeline_is_told_it_stopped() {
+        let p = Arc::new(Publisher::default());
+        p.set_views(vec!["fovea".into()]);
+        p.status(&Status::EndOfStream);
+        p.status(&Status::Stopped);
+        let late = p.subscribe_late(Some(vec!["nope".into()]), 4);
+        let mut got = Vec::new();
+        while let Some(Event::Status(s)) = late.recv_timeout(Duration::from_millis(100)) {
+            got.push(s);
+        }
+        assert_eq!(
+            got,
+            [
+                Status::ViewsMissing {
+                    views: vec!["nope".into()]
+                },
+                Status::Stopped
+            ]
+        );
+        // One that joined before hears `Stopped` once, from the pipeline.
+        let p = Arc::new(Publisher::default());
+        let early = p.subscribe_late(None, 4);
+        p.status(&Status::Stopped);
+        assert!(matches!(
+            early.recv_timeout(Duration::from_millis(100)),
+            Some(Event::Status(Status::Stopped))
+        ));
+        assert!(early.recv_timeout(Duration::from_millis(100)).is_none());
+    }
 
     #[test]
     fn a_poisoned_lock_does_not_leave_a_dead_subscription() {
