@@ -404,6 +404,13 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
         "52 samples within the wait: {}",
         stats.line()
     );
+    // Lent samples are put by the sink's thread, copied ones (while the 12 held samples
+    // keep the pool full) by the view's lane: still in the order of their frames.
+    assert!(
+        seen.windows(2).all(|w| w[0].0 < w[1].0),
+        "samples in frame order: {:?}",
+        seen.iter().map(|s| s.0).collect::<Vec<_>>()
+    );
     let mut copied = Vec::new();
     while let Ok(Some(sample)) = remote_sub.recv_timeout(Duration::from_millis(200)) {
         assert!(
@@ -418,6 +425,10 @@ fn views_are_sent_from_the_shared_memory_they_were_rendered_in_and_held_samples_
         copied.len() >= 40,
         "{} samples to the remote client",
         copied.len()
+    );
+    assert!(
+        copied.windows(2).all(|w| w[0].0 < w[1].0),
+        "the remote client's samples in frame order"
     );
     // What a subscriber holds is never written over: the pipeline rendered the next
     // frames elsewhere.

@@ -6,7 +6,7 @@
 //!
 //! | key | what | congestion control |
 //! |---|---|---|
-//! | `fovea/C/view/NAME` | [header](super::header) + pixels, every frame | Drop, express |
+//! | `fovea/C/view/NAME` | [header](super::header) + pixels, every frame | Drop; express unless the sink lends shared memory |
 //! | `fovea/C/attention` | the attention stage's output (JSON) | Drop, express |
 //! | `fovea/C/stats` | the pipeline's statistics (JSON), periodic | Drop |
 //! | `fovea/C/status` | status changes (JSON) | Block |
@@ -17,11 +17,13 @@
 //! so they are the only samples that wait for room (Block). The sink consumes from its
 //! own bounded channel: a stalled network fills that channel, whose oldest items are then
 //! dropped and counted in the sink's [`SinkStats`](crate::pipeline::SinkStats); capture
-//! never waits. The sink's thread stamps each view's header and hands the sample to the
-//! view's lane, a thread of its own that puts it, so the views of one frame go out side by
-//! side rather than one after another (see `Lane`). A view rendered into a buffer the sink
-//! lent the pipeline (`super::shm`) goes out as that buffer, its header written in place;
-//! any other is copied into the pool (or into the transport).
+//! never waits. The sink's thread stamps each view's header. A view rendered into a
+//! buffer the sink lent the pipeline (`super::shm`) goes out as that buffer, its header
+//! written in place, put by the sink's thread itself, and so does a view too small for
+//! shared memory (copied in microseconds): the views of a frame are queued back to back
+//! and share the transport's batches, one write and one wake-up per subscriber rather than
+//! one per view. A view that must be copied into the pool (or into the transport) goes to
+//! its lane, a thread of its own, so large copies run side by side (see `Lane`).
 
 use super::header::{fnv1a64, fourcc_str, Clock, ViewHeader, HEADER_LEN};
 use super::shm::ShmLender;
@@ -35,7 +37,7 @@ use crate::source::{SourceSpec, StreamInfo};
 use crate::view::{ViewConfig, ViewSpec};
 use serde::Deserialize;
 use std::collections::{BTreeMap, HashMap};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::pubsub::Publisher;
@@ -147,7 +149,7 @@ pub const DROP_WAIT_US: u32 = 3000;
 /// default is 2, its maximum 16).
 ///
 /// A view above 64 KiB is cut into fragments, one batch each, and a message (a
-/// fragment, or a whole small or shared-memory view: express, so one batch each too) that
+/// fragment; a copied view, express, one batch each too; a frame's lent views share one) that
 /// finds no free batch in time (a fragment within [`DROP_WAIT_US`], a message of one batch
 /// within Zenoh's 1 ms) is dropped, with the rest of its view. With
 /// 2 batches a frame's views can only be queued as fast as Zenoh's single transmit thread
@@ -674,11 +676,12 @@ struct LaneJob {
 }
 
 /// The views of a frame come out of the pipeline's workers at nearly the same instant;
-/// published one after another from the sink's thread, the last waited for the others'
-/// shared-memory copies and puts (about 0.1 ms each for an Rgb8 view, measured on 24 Dec).
-/// So each view has a lane: a thread of its own, fed by a channel of one job, that puts
-/// (and for a view not rendered in shared memory, first copies) its samples while the
-/// other views' lanes do theirs. A lane that is still busy with its last sample (a peer's
+/// copied and published one after another from the sink's thread, the last waited for the
+/// others' shared-memory copies and puts (about 0.1 ms each for an Rgb8 view, measured on
+/// 24 Dec). So each view has a lane: a thread of its own, fed by a channel of one job, that
+/// copies and puts its samples while the other views' lanes do theirs. Views that need no
+/// copy (rendered in the pool, or a few KiB) skip the lane: the hand-off to another thread
+/// costs a wake-up, more than their put (see `ZenohSink::view`). A lane that is still busy with its last sample (a peer's
 /// full queue holds a put up to [`DROP_WAIT_US`]) makes the sink's thread wait, so what
 /// cannot be sent in time is dropped where it always was: at the oldest end of the sink's
 /// own channel, counted in its statistics. A lane whose thread cannot be started publishes
@@ -686,6 +689,8 @@ struct LaneJob {
 struct Lane {
     /// The view's publishers, shared with the lane's thread.
     publishing: Arc<Publishing>,
+    /// Samples handed to the lane's thread and not yet put.
+    pending: Arc<AtomicUsize>,
     /// The lane's thread and its channel; `None` when it could not be started.
     tx: Option<crossbeam_channel::Sender<LaneJob>>,
     thread: Option<std::thread::JoinHandle<()>>,
@@ -698,16 +703,20 @@ impl Lane {
         // next frame's.
         let (tx, rx) = crossbeam_channel::bounded::<LaneJob>(1);
         let p = publishing.clone();
+        let pending = Arc::new(AtomicUsize::new(0));
+        let done = pending.clone();
         let spawned = std::thread::Builder::new()
             .name(format!("fovea-zv-{view}").chars().take(15).collect())
             .spawn(move || {
                 for job in rx.iter() {
                     p.publish(&job);
+                    done.fetch_sub(1, Ordering::AcqRel);
                 }
             });
         match spawned {
             Ok(thread) => Lane {
                 publishing,
+                pending,
                 tx: Some(tx),
                 thread: Some(thread),
             },
@@ -719,6 +728,7 @@ impl Lane {
                 );
                 Lane {
                     publishing,
+                    pending,
                     tx: None,
                     thread: None,
                 }
@@ -726,13 +736,20 @@ impl Lane {
         }
     }
 
+    /// Whether every sample handed to the lane is out.
+    fn idle(&self) -> bool {
+        self.pending.load(Ordering::Acquire) == 0
+    }
+
     /// Publish `job` (on the lane's thread once the one before it is out).
     fn send(&self, job: LaneJob) {
         let Some(tx) = &self.tx else {
             return self.publishing.publish(&job);
         };
+        self.pending.fetch_add(1, Ordering::AcqRel);
         // Fails only if the lane's thread is gone (it panicked): nothing publishes.
         if tx.send(job).is_err() {
+            self.pending.fetch_sub(1, Ordering::AcqRel);
             let p = &self.publishing;
             let key = p.publisher.key_expr().to_string();
             p.counts
@@ -767,13 +784,7 @@ impl Publishing {
             return;
         };
         let total = HEADER_LEN + pixels.len();
-        let mut payload: Option<ZBytes> = self
-            .lender
-            .and_then(|id| super::shm::lent_payload(&frame.image.data, id, header));
-        if payload.is_some() {
-            self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
-            self.counts.in_place.fetch_add(1, Ordering::Relaxed);
-        }
+        let mut payload = self.lent_payload(job);
         if let Some(shm) = self
             .shm
             .as_ref()
@@ -800,13 +811,44 @@ impl Publishing {
                 }
             }
         }
-        let payload = payload.unwrap_or_else(|| {
-            let mut v = Vec::with_capacity(total);
-            v.extend_from_slice(&header.to_bytes());
-            v.extend_from_slice(pixels);
-            ZBytes::from(v)
-        });
+        let payload = payload.unwrap_or_else(|| copied(header, pixels));
         let ros = self.ros.as_ref().map(|r| r.put(frame));
+        self.put(frame, payload, ros);
+    }
+
+    /// The sample of a view the sink's thread puts itself, without a lane: one rendered
+    /// into a buffer of the sink's lender, or one too small for shared memory (copied,
+    /// a few KiB); `None` for the others.
+    fn quick_payload(&self, job: &LaneJob) -> Option<ZBytes> {
+        if let Some(lent) = self.lent_payload(job) {
+            return Some(lent);
+        }
+        let h = &job.header;
+        let pixels = job
+            .frame
+            .image
+            .data
+            .get(..h.stride as usize * h.height as usize)?;
+        (HEADER_LEN + pixels.len() < SHM_MIN_BYTES).then(|| copied(h, pixels))
+    }
+
+    /// The sample of a view rendered into a buffer of the sink's lender: that buffer, its
+    /// header written in front of the pixels (counted as sent in place); `None` for any
+    /// other view.
+    fn lent_payload(&self, job: &LaneJob) -> Option<ZBytes> {
+        let payload = super::shm::lent_payload(&job.frame.image.data, self.lender?, &job.header)?;
+        self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
+        self.counts.in_place.fetch_add(1, Ordering::Relaxed);
+        Some(payload)
+    }
+
+    /// Put `payload` on the view's key; `ros` is what its ROS 2 topic's put returned.
+    fn put(
+        &self,
+        frame: &ViewFrame,
+        payload: ZBytes,
+        ros: Option<Result<(), super::ros::RosError>>,
+    ) {
         match self.publisher.put(payload).wait() {
             Ok(()) => {
                 self.counts.views.fetch_add(1, Ordering::Relaxed);
@@ -822,6 +864,14 @@ impl Publishing {
                 .put_error(&self.camera, &key, &crate::error::Chain(&e));
         }
     }
+}
+
+/// A sample copied out of the view: header, then pixels.
+fn copied(header: &ViewHeader, pixels: &[u8]) -> ZBytes {
+    let mut v = Vec::with_capacity(HEADER_LEN + pixels.len());
+    v.extend_from_slice(&header.to_bytes());
+    v.extend_from_slice(pixels);
+    ZBytes::from(v)
 }
 
 /// What a [`ZenohSink`] has published so far ([`SinkFiguresHandle::read`]).
@@ -932,11 +982,13 @@ impl ZenohSink {
     /// A view seen for the first time: its publishers, and its lane.
     fn declare_view(&self, frame: &ViewFrame) -> Result<ViewPub, SinkError> {
         let key = format!("fovea/{}/view/{}", self.camera, frame.view);
+        // Views rendered in shared memory are put one after another from this thread and
+        // share the transport's batches (not express); copied ones go out on their own.
         let publisher = declare_publisher(
             &self.session,
             key,
             CongestionControl::Drop,
-            true,
+            self.lender.is_none(),
             Encoding::APPLICATION_OCTET_STREAM,
         )
         .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
@@ -1022,10 +1074,21 @@ impl ZenohSink {
             }
         }
         drop(state);
-        vp.lane.send(LaneJob {
+        let job = LaneJob {
             frame: frame.clone(),
             header,
-        });
+        };
+        // A view rendered in the pool goes out as it is, and a small one is copied in
+        // microseconds: put from this thread, without the hand-off to its lane (unless the
+        // lane still holds an earlier sample of the view, which goes first).
+        let p = &vp.lane.publishing;
+        if p.ros.is_none() && vp.lane.idle() {
+            if let Some(payload) = p.quick_payload(&job) {
+                p.put(&job.frame, payload, None);
+                return Ok(());
+            }
+        }
+        vp.lane.send(job);
         Ok(())
     }
 
