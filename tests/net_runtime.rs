@@ -89,10 +89,18 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
     // And back to the default.
     let back = shorten_zenoh_slices(0).unwrap();
     assert_eq!(back.len(), changed.len());
-    // Samples still arrive.
-    put.put("pong").wait().unwrap();
-    let again = sub.recv_timeout(Duration::from_secs(10)).unwrap();
-    assert!(again.is_some(), "a sample after the slices changed");
+    // Samples still arrive (put until one does: a put that may drop is not promised to
+    // arrive, and one single put once failed to under the whole suite's load).
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut again = None;
+    while again.is_none() && Instant::now() < deadline {
+        put.put("pong").wait().unwrap();
+        again = sub.recv_timeout(Duration::from_millis(100)).ok().flatten();
+    }
+    assert!(
+        again.is_some(),
+        "a sample after the slices changed, within 30 s"
+    );
 }
 
 /// This process's threads as (name, slice µs).
