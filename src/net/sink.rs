@@ -681,11 +681,11 @@ struct LaneJob {
 /// 24 Dec). So each view has a lane: a thread of its own, fed by a channel of one job, that
 /// copies and puts its samples while the other views' lanes do theirs. Views that need no
 /// copy (rendered in the pool, or a few KiB) skip the lane: the hand-off to another thread
-/// costs a wake-up, more than their put (see `ZenohSink::view`). A lane that is still busy with its last sample (a peer's
-/// full queue holds a put up to [`DROP_WAIT_US`]) makes the sink's thread wait, so what
-/// cannot be sent in time is dropped where it always was: at the oldest end of the sink's
-/// own channel, counted in its statistics. A lane whose thread cannot be started publishes
-/// on the sink's thread instead.
+/// costs a wake-up, more than their put (see `ZenohSink::view`). A lane that is still busy
+/// with its last sample (a peer's full queue holds a put up to [`DROP_WAIT_US`]) makes the
+/// sink's thread wait, so what cannot be sent in time is dropped where it always was: at
+/// the oldest end of the sink's own channel, counted in its statistics. A lane whose thread
+/// cannot be started publishes on the sink's thread instead.
 struct Lane {
     /// The view's publishers, shared with the lane's thread.
     publishing: Arc<Publishing>,
