@@ -56,13 +56,8 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
     let sub = client.declare_subscriber("fovea/rt/test").wait().unwrap();
     let put = publisher.declare_publisher("fovea/rt/test").wait().unwrap();
     // The subscription reaches the publisher after a while: put until one arrives.
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut got = None;
-    while got.is_none() && Instant::now() < deadline {
-        put.put("ping").wait().unwrap();
-        got = sub.recv_timeout(Duration::from_millis(100)).ok().flatten();
-    }
-    let sample = got.expect("a sample through the advised runtime within 30 s");
+    let sample = put_until_one_arrives(&put, &sub, "ping")
+        .expect("a sample through the advised runtime within 30 s");
     assert_eq!(sample.payload().to_bytes().as_ref(), b"ping");
     // Zenoh runs with it: its receive tasks are handed over, so no `rx` thread exists.
     let threads: Vec<String> = slices().into_iter().map(|(name, _)| name).collect();
@@ -91,16 +86,27 @@ fn a_bad_zenoh_runtime_is_refused_and_the_advised_one_delivers_samples() {
     assert_eq!(back.len(), changed.len());
     // Samples still arrive (put until one does: a put that may drop is not promised to
     // arrive, and one single put once failed to under the whole suite's load).
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut again = None;
-    while again.is_none() && Instant::now() < deadline {
-        put.put("pong").wait().unwrap();
-        again = sub.recv_timeout(Duration::from_millis(100)).ok().flatten();
-    }
+    let again = put_until_one_arrives(&put, &sub, "pong");
     assert!(
         again.is_some(),
         "a sample after the slices changed, within 30 s"
     );
+}
+
+/// Put `payload` every 100 ms until `sub` receives a sample (`None` after 30 s).
+fn put_until_one_arrives(
+    put: &zenoh::pubsub::Publisher<'_>,
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    payload: &str,
+) -> Option<zenoh::sample::Sample> {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        put.put(payload).wait().unwrap();
+        if let Ok(Some(sample)) = sub.recv_timeout(Duration::from_millis(100)) {
+            return Some(sample);
+        }
+    }
+    None
 }
 
 /// This process's threads as (name, slice µs).

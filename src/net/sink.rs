@@ -783,37 +783,42 @@ impl Publishing {
         let Some(pixels) = frame.image.data.get(..n) else {
             return;
         };
-        let total = HEADER_LEN + pixels.len();
-        let mut payload = self.lent_payload(job);
-        if let Some(shm) = self
-            .shm
-            .as_ref()
-            .filter(|_| payload.is_none() && total >= SHM_MIN_BYTES)
-        {
-            match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
-                Ok(mut buf) if buf.len() == total => {
-                    let (head, rest) = buf.split_at_mut(HEADER_LEN);
-                    header.write(head);
-                    rest.copy_from_slice(pixels);
-                    payload = Some(ZBytes::from(buf));
-                    self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
-                }
-                Ok(_) => {
-                    self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(e) => {
-                    if self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed) == 0 {
-                        tracing::warn!(
-                            "camera {}: shared memory full ({e:?}); copying this view",
-                            self.camera
-                        );
-                    }
-                }
-            }
-        }
-        let payload = payload.unwrap_or_else(|| copied(header, pixels));
+        // A view `quick_payload` does not take is at least SHM_MIN_BYTES: into the pool.
+        let payload = self
+            .quick_payload(job)
+            .or_else(|| self.pool_copy(header, pixels))
+            .unwrap_or_else(|| copied(header, pixels));
         let ros = self.ros.as_ref().map(|r| r.put(frame));
         self.put(frame, payload, ros);
+    }
+
+    /// Header and pixels copied into a buffer of the pool; `None` without a pool or when
+    /// it has no room (counted, the first time logged).
+    fn pool_copy(&self, header: &ViewHeader, pixels: &[u8]) -> Option<ZBytes> {
+        let shm = self.shm.as_ref()?;
+        let total = HEADER_LEN + pixels.len();
+        match shm.alloc(total).with_policy::<GarbageCollect>().wait() {
+            Ok(mut buf) if buf.len() == total => {
+                let (head, rest) = buf.split_at_mut(HEADER_LEN);
+                header.write(head);
+                rest.copy_from_slice(pixels);
+                self.counts.via_shm.fetch_add(1, Ordering::Relaxed);
+                Some(ZBytes::from(buf))
+            }
+            Ok(_) => {
+                self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed);
+                None
+            }
+            Err(e) => {
+                if self.counts.shm_fallbacks.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(
+                        "camera {}: shared memory full ({e:?}); copying this view",
+                        self.camera
+                    );
+                }
+                None
+            }
+        }
     }
 
     /// The sample of a view the sink's thread puts itself, without a lane: one rendered
