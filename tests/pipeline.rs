@@ -712,6 +712,35 @@ fn a_failing_sink_is_reported_once_and_fails_the_run_but_not_the_others() {
     assert_eq!(err.matches("No space left on device").count(), 1, "{err}");
 }
 
+/// A sink still draining when the source ends, and failing then: its `SinkFailed` comes
+/// before `Stopped`, which is the last event a subscriber hears.
+#[test]
+fn a_sink_that_fails_while_draining_is_heard_of_before_stopped() {
+    let n = 6;
+    let (mut late, _) = TestSink::new("late", SinkInput::raw_frames(8));
+    late.delay = Duration::from_millis(40);
+    late.fail_at = Some(4);
+    let builder = Pipeline::builder()
+        .source_factory("fake", factory_of(move || Ok(Box::new(FakeSource::new(n)))))
+        .calibration(calibration())
+        .views(small_views())
+        .lossless(true)
+        .sink(Box::new(late));
+    let sub = builder.subscribe(Some(&["fovea"]), 64);
+    let pipeline = builder.start().unwrap();
+    let (frames, statuses) = drain(&sub, Duration::ZERO);
+    assert_eq!(frames, n);
+    let failed = statuses
+        .iter()
+        .position(|s| matches!(s, Status::SinkFailed { .. }));
+    assert!(failed.is_some(), "the failure before Stopped: {statuses:?}");
+    assert_eq!(statuses.last(), Some(&Status::Stopped), "{statuses:?}");
+    let stats = pipeline.stop();
+    assert!(stats.result().is_err());
+    let after: Vec<_> = sub.receiver().try_iter().collect();
+    assert!(after.is_empty(), "nothing after Stopped: {after:?}");
+}
+
 #[test]
 fn a_panicking_thread_fails_the_run() {
     // The capture thread (a source with a bug).

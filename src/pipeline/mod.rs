@@ -449,7 +449,7 @@ impl PipelineBuilder {
         // Sinks: opened here (an error is a start error), then each on its thread.
         let mut raw_feeds = Vec::new();
         let mut sinks = Vec::new();
-        let mut sink_threads = Vec::new();
+        let sink_threads = Arc::new(SinkThreads::default());
         let mut raw_depth = 0;
         for mut sink in self.sinks {
             let sink_name = sink.name().to_string();
@@ -497,8 +497,8 @@ impl PipelineBuilder {
                         source,
                     })?
             };
-            sinks.push(shared);
-            sink_threads.push(thread);
+            sinks.push(shared.clone());
+            lock(&sink_threads.0).push((shared, thread));
         }
 
         src.start()?;
@@ -587,13 +587,19 @@ impl PipelineBuilder {
             };
             let publisher = publisher.clone();
             let counters = counters.clone();
+            let (stop, sink_threads) = (stop.clone(), sink_threads.clone());
             std::thread::Builder::new()
                 .name("fovea-process".into())
                 .spawn(move || {
                     if let Err(p) = catch_unwind(AssertUnwindSafe(|| ctx.run(rx))) {
                         report_panic(&publisher, &counters, "processing", &*p);
-                        publisher.status(&Status::Stopped);
+                        // No views without it: capture ends too, so the raw sinks can.
+                        stop.store(true, Ordering::SeqCst);
                     }
+                    // Capture has ended (it held the queue's sender); the sinks finish what
+                    // they were given, and any failure of theirs is heard before `Stopped`.
+                    sink_threads.finish(&publisher);
+                    publisher.status(&Status::Stopped);
                 })
                 .map_err(|source| PipelineError::Thread {
                     what: "processing",
@@ -715,7 +721,7 @@ pub struct Pipeline {
     capture: Option<JoinHandle<()>>,
     processing: Option<JoinHandle<()>>,
     sinks: Vec<Arc<SinkShared>>,
-    sink_threads: Vec<JoinHandle<()>>,
+    sink_threads: Arc<SinkThreads>,
     handle: PipelineHandle,
     stream: StreamInfo,
 }
@@ -760,7 +766,7 @@ impl Pipeline {
         lock(&self.counters).snapshot(subs, sinks)
     }
 
-    /// Whether the source has ended and every frame is processed.
+    /// Whether the source has ended, every frame is processed and every sink has finished.
     pub fn is_finished(&self) -> bool {
         self.processing.as_ref().is_none_or(|h| h.is_finished())
     }
@@ -801,10 +807,27 @@ impl Pipeline {
                 }
             }
         }
-        // The capture thread has let go of its feeds; now the publisher does, and each
-        // sink drains its channel and finishes.
-        self.publisher.remove_sinks();
-        for (shared, h) in self.sinks.iter().zip(self.sink_threads.drain(..)) {
+        // The processing thread finished the sinks and sent `Stopped` before it ended;
+        // unless it could not.
+        self.sink_threads.finish(&self.publisher);
+        if !self.publisher.has_stopped() {
+            self.publisher.status(&Status::Stopped);
+        }
+    }
+}
+
+/// The sinks' threads, joined by whichever of the processing thread (at its end) and
+/// [`Pipeline::stop`] comes first.
+#[derive(Default)]
+struct SinkThreads(Mutex<Vec<(Arc<SinkShared>, JoinHandle<()>)>>);
+
+impl SinkThreads {
+    /// The capture thread has let go of its feeds; now the publisher does (with `Stopped`,
+    /// each sink's last item), and each sink drains its channel and finishes.
+    fn finish(&self, publisher: &Publisher) {
+        publisher.stop_sinks();
+        let threads = std::mem::take(&mut *lock(&self.0));
+        for (shared, h) in threads {
             if h.join().is_err() {
                 shared.fail("the sink thread panicked".into());
             }

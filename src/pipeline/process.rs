@@ -316,7 +316,7 @@ impl ProcessCtx {
         while let Ok(late) = self.control.try_recv() {
             drop(late);
         }
-        self.publisher.status(&Status::Stopped);
+        // `Stopped` is the thread's caller's to send, once the sinks have finished too.
     }
 
     /// Swap in a new view set between two frames.

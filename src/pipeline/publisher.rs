@@ -217,10 +217,21 @@ impl Publisher {
             .and_then(|s| s.allocator.clone())
     }
 
-    /// Stop feeding every sink (their threads see the channel close once the capture
-    /// thread has let go too).
-    pub(crate) fn remove_sinks(&self) {
-        lock(&self.sinks).clear();
+    /// Tell every sink `Stopped`, its last item, and stop feeding it (its thread sees the
+    /// channel close once the capture thread has let go too). The subscribers hear
+    /// `Stopped` from [`status`](Self::status) once the sinks have finished, so that a
+    /// failure of a sink while it drains comes before it; nothing reaches a sink after
+    /// this, so the other sinks do not hear of such a failure.
+    pub(crate) fn stop_sinks(&self) {
+        let sinks = std::mem::take(&mut *lock(&self.sinks));
+        for s in &sinks {
+            s.feed.offer(SinkItem::Status(Status::Stopped));
+        }
+    }
+
+    /// Whether `Stopped` was sent to the subscribers.
+    pub(crate) fn has_stopped(&self) -> bool {
+        self.stopped.load(Ordering::Relaxed)
     }
 
     pub(crate) fn set_stream(&self, stream: crate::source::StreamInfo) {
