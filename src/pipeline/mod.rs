@@ -181,7 +181,9 @@ pub enum Status {
         /// The panic message.
         message: String,
     },
-    /// The pipeline stopped; no more events follow.
+    /// The pipeline stopped; no more events follow. It comes once the sinks have finished
+    /// too, so a sink that fails while it drains is heard of first; each sink gets it as
+    /// its last item, before it finishes.
     Stopped,
 }
 
