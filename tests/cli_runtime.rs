@@ -251,3 +251,31 @@ fn a_recording_made_from_a_replay_names_the_calibration_it_was_made_with() {
         .ok_json();
     assert_eq!(out["frames_out"], 4, "{out}");
 }
+
+#[test]
+fn rust_log_is_read_and_a_value_that_does_not_parse_is_said_once() {
+    let run_with = |value: &str| {
+        Command::new(env!("CARGO_BIN_EXE_fovea"))
+            .args(PATTERN)
+            .env("FOVEA_DATA_DIR", env!("CARGO_MANIFEST_DIR"))
+            .env("RUST_LOG", value)
+            .output()
+            .unwrap()
+    };
+    let out = run_with("fovea=loud");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let err = stderr(&out);
+    assert_eq!(
+        err.matches("RUST_LOG is not a list of level directives")
+            .count(),
+        1,
+        "{err}"
+    );
+    assert!(
+        err.contains("\"off\", \"error\", \"warn\""),
+        "what it expected: {err}"
+    );
+    let out = run_with("warn,fovea::pipeline=debug,zenoh_transport=trace");
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(!stderr(&out).contains("RUST_LOG"), "{}", stderr(&out));
+}

@@ -82,6 +82,33 @@ enum Command {
 }
 
 /// Run the command line; the process's exit code.
+/// Warnings to stderr; or what `RUST_LOG` asks for (`warn,zenoh_transport=trace`: a default
+/// level, then levels by module path, the usual directives without span filters), with the
+/// module of each line shown.
+fn init_log() {
+    use tracing_subscriber::filter::{LevelFilter, Targets};
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
+    let asked = std::env::var("RUST_LOG")
+        .ok()
+        .filter(|s| !s.trim().is_empty());
+    let (filter, bad) = match asked.as_deref().map(str::parse::<Targets>) {
+        Some(Ok(t)) => (t, None),
+        Some(Err(e)) => (Targets::new().with_default(LevelFilter::WARN), Some(e)),
+        None => (Targets::new().with_default(LevelFilter::WARN), None),
+    };
+    let layer = tracing_subscriber::fmt::layer()
+        .with_writer(std::io::stderr)
+        .with_target(asked.is_some() && bad.is_none())
+        .without_time()
+        .with_filter(filter);
+    let _ = tracing_subscriber::registry().with(layer).try_init();
+    if let Some(e) = bad {
+        tracing::warn!("RUST_LOG is not a list of level directives ({e}); logging warnings");
+    }
+}
+
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     // Library warnings (driver adjustments, skipped chunks) go to stderr. The daemon sets
@@ -90,14 +117,9 @@ pub fn main() -> ExitCode {
     let own_log = matches!(cli.command, Command::Daemon(_));
     #[cfg(not(feature = "daemon"))]
     let own_log = false;
-    let _ = (!own_log).then(|| {
-        tracing_subscriber::fmt()
-            .with_writer(std::io::stderr)
-            .with_max_level(tracing::Level::WARN)
-            .with_target(false)
-            .without_time()
-            .try_init()
-    });
+    if !own_log {
+        init_log();
+    }
     let result = match cli.command {
         Command::Model(cmd) => model_cmd::run(cmd),
         Command::Paper(args) => paper_cmd::run(args),

@@ -133,25 +133,39 @@ pub enum NetError {
     },
 }
 
-/// The longest a view cut into fragments (every view above 64 KiB) waits for room in a
-/// peer's queue before it is dropped, µs (a view that fits one batch keeps Zenoh's 1 ms).
+/// How long a view waits for room in a peer's queue before it is dropped, µs: Zenoh's
+/// `wait_before_drop` (1 ms by default), what a view that fits one batch gets (a view sent
+/// from shared memory, a view under 64 KiB). A view cut into fragments (every copied view
+/// above 64 KiB) gets [`FRAGMENTS_WAIT_US`] more, in all.
 ///
-/// Zenoh's default is 50 ms: with a peer that does not read, each such view would hold the
-/// sink 50 ms and so starve every other subscriber. 3 ms bounds that (the five default
-/// views of a frame hold the sink at most 15 ms for a peer that reads nothing, within a
-/// 30 fps frame interval) and rides out the transmit thread's short delays: measured at 30
-/// fps to 4 subscribers over TCP, Rgb8 (`fovea bench net --outputs rgb8`, alternated runs,
-/// benches/results/idle-2026-12-23.txt), 1 ms lost a 512×512 view in about one case of
-/// six (always a `whole`, one subscriber), 3 ms none, and the sink's channel dropped none.
+/// Once a view is dropped for a peer, the peer's queue is marked congested and the next
+/// views for it are dropped at once until it frees a batch, so a peer that reads nothing
+/// costs one such wait, not one per view; a peer that reads a little at a time can hold a
+/// put (and the peers after it) this long each time it frees a batch. Measured at 30 fps to
+/// 4 subscribers over TCP, Rgb8 (`fovea bench net --transports tcp --outputs rgb8`,
+/// alternated, benches/results/net-2026-12-24-budget.txt), where every loss was Zenoh's
+/// deadline for one peer (then the rest of that frame's views to it): beside two processes
+/// burning 4 ms of every 10 ms, Zenoh's 1 ms and the 3 ms more for fragments we had lost
+/// 175 views in 12 cases, 2 + 6 ms 36 in 16, 3 + 10 ms 15 in 16; with nothing beside it,
+/// 50 in 16, 3 + 10 ms 2 in 24. `whole`'s p50 moved 2.21 → 2.46 ms under the hogs, 1.65 →
+/// 1.68 without.
 pub const DROP_WAIT_US: u32 = 3000;
+
+/// The further wait of a view cut into fragments, µs, beyond [`DROP_WAIT_US`]: Zenoh's
+/// `max_wait_before_drop_fragments`, its default 50 ms. Zenoh doubles the wait from one
+/// fragment to the next until this is used up, so a fragmented view is dropped at most
+/// 13 ms after its first fragment was queued (with the rest of its fragments), within a
+/// 30 fps frame interval: a peer that reads nothing cannot hold the sink or another peer
+/// longer than that (`tests/net_zenoh.rs`: the other subscriber reads on).
+pub const FRAGMENTS_WAIT_US: u32 = 10_000;
 
 /// Batches (of 64 KiB) in each peer's queue for the Data priority, the views' (Zenoh's
 /// default is 2, its maximum 16).
 ///
 /// A view above 64 KiB is cut into fragments, one batch each, and a message (a
 /// fragment; a copied view, express, one batch each too; a frame's lent views share one) that
-/// finds no free batch in time (a fragment within [`DROP_WAIT_US`], a message of one batch
-/// within Zenoh's 1 ms) is dropped, with the rest of its view. With
+/// finds no free batch in time ([`DROP_WAIT_US`], and [`FRAGMENTS_WAIT_US`] more for a
+/// fragmented view) is dropped, with the rest of its view. With
 /// 2 batches a frame's views can only be queued as fast as Zenoh's single transmit thread
 /// writes the batches before them, peer after peer, and any delay of that thread drops
 /// views. 16 batches (1 MiB a peer, allocated only when used) take a frame's views for
@@ -159,17 +173,20 @@ pub const DROP_WAIT_US: u32 = 3000;
 /// benches/results/net-2026-12-18.txt), losses through shared memory went from 400 to 0
 /// in 8 runs and over TCP from 489 to 150 (only Rgb8, whose frames are larger than 1 MiB).
 /// A peer that really does not keep up still loses views, and holds the sink only for
-/// the bounded waits of [`DROP_WAIT_US`].
+/// the bounded waits of [`DROP_WAIT_US`] and [`FRAGMENTS_WAIT_US`].
 pub const DATA_QUEUE_BATCHES: u32 = 16;
 
 /// The publisher's transmit settings [`open_session`] puts into a configuration:
-/// [`DROP_WAIT_US`] for fragmented views, [`DATA_QUEUE_BATCHES`] for the Data priority.
+/// [`DROP_WAIT_US`] and [`FRAGMENTS_WAIT_US`] before a view is dropped,
+/// [`DATA_QUEUE_BATCHES`] for the Data priority.
 pub fn tune_publisher(config: &mut zenoh::Config) -> Result<(), NetError> {
     let queue = "transport/link/tx/queue";
+    let drop = format!("{queue}/congestion_control/drop");
     for (key, value) in [
+        (format!("{drop}/wait_before_drop"), DROP_WAIT_US.to_string()),
         (
-            format!("{queue}/congestion_control/drop/max_wait_before_drop_fragments"),
-            DROP_WAIT_US.to_string(),
+            format!("{drop}/max_wait_before_drop_fragments"),
+            FRAGMENTS_WAIT_US.to_string(),
         ),
         (format!("{queue}/size/data"), DATA_QUEUE_BATCHES.to_string()),
     ] {
@@ -1268,21 +1285,22 @@ mod tests {
     }
 
     /// The daemon's session queues a frame's views for every peer (16 batches of the Data
-    /// priority, Zenoh's default 2) and gives up on a fragmented view after 3 ms (50 ms by
-    /// default), and changes nothing else of the queue.
+    /// priority, Zenoh's default 2), waits 3 ms for room before it drops a view (1 ms by
+    /// default) and 10 ms more for a fragmented one (50 ms by default), and changes nothing
+    /// else of the queue.
     #[test]
-    fn the_publisher_queues_16_batches_of_views_and_drops_fragments_after_3_ms() {
+    fn the_publisher_queues_16_batches_of_views_and_waits_3_then_10_ms_more_for_fragments() {
         let mut config = zenoh::Config::default();
         let q = "transport/link/tx/queue";
+        let drop = format!("{q}/congestion_control/drop");
         assert_eq!(get(&config, &format!("{q}/size/data")), "2");
+        assert_eq!(get(&config, &format!("{drop}/wait_before_drop")), "1000");
         tune_publisher(&mut config).unwrap();
         assert_eq!(get(&config, &format!("{q}/size/data")), "16");
+        assert_eq!(get(&config, &format!("{drop}/wait_before_drop")), "3000");
         assert_eq!(
-            get(
-                &config,
-                &format!("{q}/congestion_control/drop/max_wait_before_drop_fragments")
-            ),
-            "3000"
+            get(&config, &format!("{drop}/max_wait_before_drop_fragments")),
+            "10000"
         );
         for other in ["control", "real_time", "interactive_high", "data_low"] {
             assert_eq!(get(&config, &format!("{q}/size/{other}")), "2", "{other}");
@@ -1290,9 +1308,12 @@ mod tests {
         assert_eq!(
             get(
                 &config,
-                &format!("{q}/congestion_control/drop/wait_before_drop")
+                &format!("{q}/congestion_control/block/wait_before_close")
             ),
-            "1000"
+            get(
+                &zenoh::Config::default(),
+                &format!("{q}/congestion_control/block/wait_before_close")
+            ),
         );
     }
 }

@@ -32,6 +32,9 @@ pub const PUBLISHER_SLICE_US: u32 = 100;
 /// `acc-0`, `app-0`).
 const ZENOH_THREADS: [&str; 5] = ["net-", "rx-", "tx-", "acc-", "app-"];
 
+/// How long [`shorten_zenoh_slices`] waits for Zenoh's first thread.
+const ZENOH_THREADS_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
 /// `struct sched_attr` up to `sched_period` (`SCHED_ATTR_SIZE_VER0`).
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy)]
@@ -165,18 +168,31 @@ fn shorten(tid: i64, us: u32) -> io::Result<bool> {
 /// runtime thread starts later inherit its slice). Returns the threads changed, as
 /// (tid, name).
 ///
-/// Fails when there is no Zenoh thread yet, when `us` is out of range, or when the kernel
+/// Fails when there is no Zenoh thread within a second, when `us` is out of range, or when the kernel
 /// refuses (a kernel before 3.14 has no `sched_setattr`; one before 6.12 accepts the value
 /// and ignores it).
 pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
     check(us)?;
-    let found = threads(&ZENOH_THREADS)?;
-    if found.is_empty() {
-        return Err(io::Error::new(
-            io::ErrorKind::NotFound,
-            "no Zenoh runtime thread in this process yet (open a session first)",
-        ));
-    }
+    // Zenoh starts its runtimes' threads as the session comes up, not always before
+    // `open` returns: give them a moment (the bench missed them once in about 40 runs).
+    let deadline = std::time::Instant::now() + ZENOH_THREADS_WAIT;
+    let found = loop {
+        let found = threads(&ZENOH_THREADS)?;
+        if !found.is_empty() {
+            break found;
+        }
+        if std::time::Instant::now() >= deadline {
+            return Err(io::Error::new(
+                io::ErrorKind::NotFound,
+                format!(
+                    "no Zenoh runtime thread in this process within {} ms (open a session \
+                     first)",
+                    ZENOH_THREADS_WAIT.as_millis()
+                ),
+            ));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    };
     let mut changed = Vec::new();
     for (tid, name) in found {
         match shorten(tid, us) {
