@@ -81,7 +81,6 @@ enum Command {
     Calibrate(calibrate_cmd::CalibrateArgs),
 }
 
-/// Run the command line; the process's exit code.
 /// Warnings to stderr; or what `RUST_LOG` asks for (`warn,zenoh_transport=trace`: a default
 /// level, then levels by module path, the usual directives without span filters), with the
 /// module of each line shown.
@@ -109,6 +108,7 @@ fn init_log() {
     }
 }
 
+/// Run the command line; the process's exit code.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     // Library warnings (driver adjustments, skipped chunks) go to stderr. The daemon sets

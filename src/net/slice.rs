@@ -168,9 +168,9 @@ fn shorten(tid: i64, us: u32) -> io::Result<bool> {
 /// runtime thread starts later inherit its slice). Returns the threads changed, as
 /// (tid, name).
 ///
-/// Fails when there is no Zenoh thread within a second, when `us` is out of range, or when the kernel
-/// refuses (a kernel before 3.14 has no `sched_setattr`; one before 6.12 accepts the value
-/// and ignores it).
+/// Fails when there is no Zenoh thread within a second, when `us` is out of range, or when
+/// the kernel refuses (a kernel before 3.14 has no `sched_setattr`; one before 6.12 accepts
+/// the value and ignores it).
 pub fn shorten_zenoh_slices(us: u32) -> io::Result<Vec<(i64, String)>> {
     check(us)?;
     // Zenoh starts its runtimes' threads as the session comes up, not always before
