@@ -634,6 +634,40 @@ fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
     assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
 }
 
+/// `--slow-subscriber-ms`: one more subscriber, a process whose callback sleeps for each
+/// sample, beside the measured ones and not counted with them (what it received would
+/// otherwise push `views_received` past published × subscribers); a time outside
+/// 0.01–1000 ms is refused, naming the range.
+#[test]
+fn bench_net_runs_a_slow_subscriber_beside_the_measured_ones_and_leaves_it_out() {
+    for placement in ["in", "out"] {
+        let runs = bench_net(&[
+            "--frames",
+            "20",
+            "--transports",
+            "tcp",
+            "--placement",
+            placement,
+            "--subscribers",
+            "1",
+            "--slow-subscriber-ms",
+            "5",
+        ]);
+        assert_eq!(runs.len(), 1, "{runs:?}");
+        let r = &runs[0];
+        assert_eq!(r["slow_subscriber_ms"], 5.0, "{r}");
+        let published = r["views_published"].as_u64().unwrap();
+        let received = r["views_received"].as_u64().unwrap();
+        assert!(published >= 20 * 5, "{r}");
+        assert!(received > 0 && received <= published, "{r}");
+        assert_eq!(r["views_lost"].as_u64().unwrap(), published - received);
+    }
+    let err = fovea()
+        .args(["bench", "net", "--slow-subscriber-ms", "0"])
+        .failed_stderr();
+    assert!(err.contains("expected 0.01 to 1000"), "{err}");
+}
+
 /// A view of `name`, frame `sequence`, its first byte the sequence (so the subscriber can
 /// tell the frames apart).
 fn view_frame(

@@ -113,6 +113,11 @@ pub struct NetArgs {
     /// /dev/cpu_dma_latency). Default: none.
     #[arg(long)]
     cpu_latency_us: Option<u32>,
+    /// One more Zenoh subscriber, a process of its own, whose callback takes this long for
+    /// each sample, ms: a peer that cannot keep up. It is not counted: the table shows what
+    /// the others got beside it. Default: none.
+    #[arg(long, value_parser = parse_slow_ms)]
+    slow_subscriber_ms: Option<f64>,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -123,6 +128,18 @@ pub struct NetArgs {
     /// Internal: that subscriber has shared memory on.
     #[arg(long, hide = true)]
     subscriber_shm: bool,
+    /// Internal: that subscriber's callback sleeps this long for each sample, ms.
+    #[arg(long, hide = true, value_parser = parse_slow_ms)]
+    subscriber_delay_ms: Option<f64>,
+}
+
+/// A slow subscriber's time per sample: 0.01 to 1000 ms.
+fn parse_slow_ms(s: &str) -> Result<f64, String> {
+    let ms: f64 = s.parse().map_err(|e| format!("{s:?}: {e}"))?;
+    if !(0.01..=1000.0).contains(&ms) {
+        return Err(format!("{ms} ms: expected 0.01 to 1000"));
+    }
+    Ok(ms)
 }
 
 /// How the Zenoh subscribers reach the publisher.
@@ -232,6 +249,8 @@ struct Run {
     publisher_slice_us: Option<u32>,
     /// The CPU wake-up latency request held during the run, µs (`None`: none).
     cpu_latency_us: Option<u32>,
+    /// A slow subscriber beside the measured ones (Zenoh runs): its time per sample, ms.
+    slow_subscriber_ms: Option<f64>,
 }
 
 fn loadavg() -> f64 {
@@ -348,6 +367,7 @@ fn subscriber(
     shm: bool,
     settings: &[String],
     seen: Arc<Mutex<Seen>>,
+    delay: Option<Duration>,
 ) -> Result<(zenoh::Session, zenoh::pubsub::Subscriber<()>)> {
     let mut config = subscriber_config(endpoint, shm)?;
     apply_settings(&mut config, settings)?;
@@ -368,6 +388,9 @@ fn subscriber(
                     Some(h.sent_unix_ns),
                 );
             }
+            if let Some(d) = delay {
+                std::thread::sleep(d);
+            }
         })
         .wait()
         .map_err(|e| anyhow::anyhow!("subscriber: {e}"))?;
@@ -384,6 +407,8 @@ fn run_child(endpoint: &str, args: &NetArgs) -> Result<()> {
         args.subscriber_shm,
         &args.subscriber_zenoh,
         seen.clone(),
+        args.subscriber_delay_ms
+            .map(|ms| Duration::from_secs_f64(ms / 1e3)),
     )?;
     if args.subscriber_slice_us > 0 {
         shorten_zenoh_slices(args.subscriber_slice_us)
@@ -405,23 +430,35 @@ fn run_child(endpoint: &str, args: &NetArgs) -> Result<()> {
     Ok(())
 }
 
-/// Out-of-process subscribers this run started; killed if the run ends early.
-struct Children(Vec<(Child, BufReader<ChildStdout>)>);
+/// Out-of-process subscribers this run started, the measured ones then the slow one if
+/// any (`slow`: it is last); killed if the run ends early.
+struct Children {
+    procs: Vec<(Child, BufReader<ChildStdout>)>,
+    slow: bool,
+}
 
 impl Children {
     fn spawn(
         n: usize,
+        slow_ms: Option<f64>,
         endpoint: &str,
         shm: bool,
         settings: &[String],
         slice_us: u32,
     ) -> Result<Children> {
         let exe = std::env::current_exe().context("the bench's own executable")?;
-        let mut children = Children(Vec::new());
-        for _ in 0..n {
+        let mut children = Children {
+            procs: Vec::new(),
+            slow: slow_ms.is_some(),
+        };
+        let delays = std::iter::repeat_n(None, n).chain(slow_ms.map(Some));
+        for delay in delays {
             let mut cmd = Command::new(&exe);
             cmd.args(["bench", "net", "--subscriber-of", endpoint]);
             cmd.arg(format!("--subscriber-slice-us={slice_us}"));
+            if let Some(ms) = delay {
+                cmd.arg(format!("--subscriber-delay-ms={ms}"));
+            }
             if shm {
                 cmd.arg("--subscriber-shm");
             }
@@ -438,9 +475,9 @@ impl Children {
                 .stdout
                 .take()
                 .context("a subscriber's stdout was not piped")?;
-            children.0.push((child, BufReader::new(stdout)));
+            children.procs.push((child, BufReader::new(stdout)));
         }
-        for (i, (_, out)) in children.0.iter_mut().enumerate() {
+        for (i, (_, out)) in children.procs.iter_mut().enumerate() {
             let mut line = String::new();
             out.read_line(&mut line)
                 .with_context(|| format!("subscriber {i}: reading its start"))?;
@@ -453,13 +490,16 @@ impl Children {
         Ok(children)
     }
 
-    /// Close their stdin, collect what each saw.
+    /// Close their stdin, collect what each measured one saw (the slow one's is read and
+    /// left out).
     fn finish(mut self) -> Result<Seen> {
         let mut all = Seen::default();
-        for (child, _) in &mut self.0 {
+        for (child, _) in &mut self.procs {
             drop(child.stdin.take());
         }
-        for (i, (mut child, mut out)) in std::mem::take(&mut self.0).into_iter().enumerate() {
+        let procs = std::mem::take(&mut self.procs);
+        let measured = procs.len() - usize::from(self.slow);
+        for (i, (mut child, mut out)) in procs.into_iter().enumerate() {
             let mut line = String::new();
             let read = out.read_line(&mut line);
             let status = child.wait();
@@ -468,7 +508,9 @@ impl Children {
                 .with_context(|| format!("subscriber {i}: its report {:?}", line.trim()))?;
             let status = status.with_context(|| format!("subscriber {i}: waiting for it"))?;
             anyhow::ensure!(status.success(), "subscriber {i}: {status}");
-            all.merge(seen);
+            if i < measured {
+                all.merge(seen);
+            }
         }
         Ok(all)
     }
@@ -476,7 +518,7 @@ impl Children {
 
 impl Drop for Children {
     fn drop(&mut self) {
-        for (child, _) in &mut self.0 {
+        for (child, _) in &mut self.procs {
             let _ = child.kill();
             let _ = child.wait();
         }
@@ -609,18 +651,27 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
             let sink = camera.sink();
             figures = Some(sink.figures());
             builder = builder.sink(Box::new(sink));
-            if case.placement == Placement::Out {
+            // The slow subscriber, if any, is a process of its own either way: in this
+            // process its sleeping callback would hold the Zenoh threads the others share.
+            let spawned = if case.placement == Placement::Out {
+                args.subscribers
+            } else {
+                0
+            };
+            if spawned > 0 || args.slow_subscriber_ms.is_some() {
                 children = Some(Children::spawn(
-                    args.subscribers,
+                    spawned,
+                    args.slow_subscriber_ms,
                     &endpoint,
                     shm,
                     &args.subscriber_zenoh,
                     args.subscriber_slice_us,
                 )?);
-            } else {
+            }
+            if case.placement == Placement::In {
                 for _ in 0..args.subscribers {
                     let (s, sub) =
-                        subscriber(&endpoint, shm, &args.subscriber_zenoh, seen.clone())?;
+                        subscriber(&endpoint, shm, &args.subscriber_zenoh, seen.clone(), None)?;
                     subs.push(sub);
                     sessions.push(s);
                 }
@@ -728,6 +779,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         publisher_slice_us: (case.transport != Transport::Channel && args.publisher_slice_us > 0)
             .then_some(args.publisher_slice_us),
         cpu_latency_us: args.cpu_latency_us,
+        slow_subscriber_ms: args
+            .slow_subscriber_ms
+            .filter(|_| case.transport != Transport::Channel),
     })
 }
 
@@ -920,6 +974,16 @@ pub fn run(args: NetArgs) -> Result<()> {
             r.input, r.output, r.transport, r.placement
         );
     }
+    let extra = format!(
+        "{}{}",
+        args.cpu_latency_us.map_or(String::new(), |us| format!(
+            ", a CPU wake-up latency request of {us} µs held"
+        )),
+        args.slow_subscriber_ms.map_or(String::new(), |ms| format!(
+            "; beside the Zenoh subscribers, one more (a process) taking {ms} ms a sample, not \
+             counted"
+        ))
+    );
     print_out(&format!(
         "{} subscribers (subs: in = sessions of this process, out = a process each), {} \
          frames a run, {pace}, {views_line}; latency from the pipeline's publication to a \
@@ -940,9 +1004,7 @@ pub fn run(args: NetArgs) -> Result<()> {
         )),
         slice_text(args.subscriber_slice_us),
         slice_text(args.publisher_slice_us),
-        args.cpu_latency_us.map_or(String::new(), |us| format!(
-            ", a CPU wake-up latency request of {us} µs held"
-        )),
+        extra,
         table(&rows)
     ))
 }

@@ -148,7 +148,10 @@ pub enum NetError {
 /// burning 4 ms of every 10 ms, Zenoh's 1 ms and the 3 ms more for fragments we had lost
 /// 175 views in 12 cases, 2 + 6 ms 36 in 16, 3 + 10 ms 15 in 16; with nothing beside it,
 /// 50 in 16, 3 + 10 ms 2 in 24. `whole`'s p50 moved 2.21 → 2.46 ms under the hogs, 1.65 →
-/// 1.68 without.
+/// 1.68 without. Beside a fifth subscriber taking 20 ms a sample (`--slow-subscriber-ms
+/// 20`, 640×480 Rgb8, 6 cases each), the other four lost nothing over TCP (35 views with
+/// 1 + 3 ms) and their `whole` p99 rose from 4.9–8.2 ms to 4.4–17: the slow peer's waits
+/// delay about one view in a hundred for the others by up to the budget.
 pub const DROP_WAIT_US: u32 = 3000;
 
 /// The further wait of a view cut into fragments, µs, beyond [`DROP_WAIT_US`]: Zenoh's
