@@ -720,12 +720,7 @@ fn a_sink_that_fails_while_draining_is_heard_of_before_stopped() {
     let (mut late, _) = TestSink::new("late", SinkInput::raw_frames(8));
     late.delay = Duration::from_millis(40);
     late.fail_at = Some(4);
-    let builder = Pipeline::builder()
-        .source_factory("fake", factory_of(move || Ok(Box::new(FakeSource::new(n)))))
-        .calibration(calibration())
-        .views(small_views())
-        .lossless(true)
-        .sink(Box::new(late));
+    let builder = fake_pipeline(n, |_| {}).lossless(true).sink(Box::new(late));
     let sub = builder.subscribe(Some(&["fovea"]), 64);
     let pipeline = builder.start().unwrap();
     let (frames, statuses) = drain(&sub, Duration::ZERO);
@@ -766,10 +761,7 @@ fn a_panicking_thread_fails_the_run() {
     // A sink's thread.
     let (mut buggy, _) = TestSink::new("buggy", SinkInput::raw_frames(64));
     buggy.panic_at = Some(2);
-    let builder = Pipeline::builder()
-        .source_factory("fake", factory_of(|| Ok(Box::new(FakeSource::new(10)))))
-        .calibration(calibration())
-        .views(small_views())
+    let builder = fake_pipeline(10, |_| {})
         .lossless(true)
         .sink(Box::new(buggy));
     let sub = builder.subscribe(Some(&["whole"]), 64);
