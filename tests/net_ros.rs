@@ -22,6 +22,7 @@ use fovea::remap::{Image, PixelKind};
 use std::process::Command;
 use std::sync::Arc;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use zenoh::qos::Priority;
 use zenoh::Wait;
 
 /// sensor_msgs/msg/Image's RIHS01 hash (also what rosbags computes, checked below).
@@ -158,8 +159,8 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
         domain_id: 42,
         namespace: "/robot".into(),
     };
-    let fovea_pub = RosPublisher::declare(&daemon, &cfg, "head", "fovea").unwrap();
-    let para_pub = RosPublisher::declare(&daemon, &cfg, "head", "para").unwrap();
+    let fovea_pub = RosPublisher::declare(&daemon, &cfg, "head", "fovea", Priority::Data).unwrap();
+    let para_pub = RosPublisher::declare(&daemon, &cfg, "head", "para", Priority::Data).unwrap();
 
     let config = fovea::net::subscriber_config(&format!("tcp/127.0.0.1:{port}"), false).unwrap();
     let ros_side = zenoh::open(config).wait().unwrap();

@@ -13,6 +13,7 @@ use common::*;
 
 use fovea::calib::Calibration;
 use fovea::net::config::NetConfig;
+use fovea::net::header::HEADER_LEN;
 use fovea::net::{
     loopback_locator, open_session, subscriber_config, Clock, NetCamera, PublishOptions, ViewHeader,
 };
@@ -675,7 +676,18 @@ fn view_frame(
     spec: &fovea::view::ViewSpec,
     sequence: u64,
 ) -> fovea::pipeline::ViewFrame {
-    let mut image = fovea::remap::Image::new(96, 64, fovea::remap::PixelKind::Gray8).unwrap();
+    sized_view_frame(name, spec, sequence, (96, 64))
+}
+
+/// A GREY view frame of `size`, its first pixel the sequence's low byte.
+fn sized_view_frame(
+    name: &str,
+    spec: &fovea::view::ViewSpec,
+    sequence: u64,
+    (width, height): (usize, usize),
+) -> fovea::pipeline::ViewFrame {
+    let mut image =
+        fovea::remap::Image::new(width, height, fovea::remap::PixelKind::Gray8).unwrap();
     image.data[0] = sequence as u8;
     fovea::pipeline::ViewFrame {
         sequence,
@@ -755,5 +767,79 @@ fn every_view_of_every_frame_arrives_in_order_from_its_own_lane() {
         let seqs = got.get(name).map(Vec::as_slice).unwrap_or_default();
         let expected: Vec<u64> = (0..frames).collect();
         assert_eq!(seqs, expected.as_slice(), "view {name}");
+    }
+}
+
+/// Copied views of at least `LOW_PRIORITY_BYTES` go at DataLow, the smaller ones at Data
+/// (Zenoh's queue for one priority holds 1 MiB: a frame's views are spread over two); a
+/// view resized across the threshold is declared again at the other priority; a camera
+/// that lends shared memory keeps every view at Data, so a frame's views share batches.
+#[test]
+fn large_copied_views_go_at_data_low_and_the_others_at_data() {
+    use fovea::net::sink::LOW_PRIORITY_BYTES;
+    use fovea::pipeline::{Sink, SinkItem};
+    use std::sync::Mutex;
+    use zenoh::qos::Priority;
+    // 1024 × 512 GREY: 512 KiB of pixels, plus the header.
+    let big = (1024, 512);
+    assert!(big.0 * big.1 + HEADER_LEN >= LOW_PRIORITY_BYTES);
+    for shm in [false, true] {
+        let (session, endpoint) = publisher_session(shm);
+        let config = views();
+        let net = camera(&session, "prio", &config, if shm { 8 } else { 0 });
+        let reader = client(&endpoint, shm);
+        type Seen = Vec<(String, u64, u32, Priority)>;
+        let got: Arc<Mutex<Seen>> = Arc::default();
+        let g = got.clone();
+        let _sub = reader
+            .declare_subscriber("fovea/prio/view/*")
+            .callback(move |sample| {
+                let (h, _) = ViewHeader::read(&sample.payload().to_bytes()).unwrap();
+                let view = sample.key_expr().as_str().rsplit('/').next().unwrap();
+                g.lock()
+                    .unwrap()
+                    .push((view.to_string(), h.sequence, h.width, sample.priority()));
+            })
+            .wait()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(300));
+        let mut sink = net.sink();
+        let stream: StreamInfo = pattern("GREY:96x64@30", Duration::ZERO).stream().clone();
+        sink.open(&stream).unwrap();
+        let spec = &config.views[0];
+        let frames = 6u64;
+        for seq in 0..frames {
+            // `big` is resized to the small size from frame 3 on.
+            let size = if seq < 3 { big } else { (96, 64) };
+            for (name, size) in [("big", size), ("small", (96, 64))] {
+                let frame = sized_view_frame(name, spec, seq, size);
+                sink.consume(SinkItem::View(Arc::new(frame))).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let report = sink.finish().unwrap();
+        assert_eq!(report.kept, 2 * frames, "{}", report.summary);
+        let deadline = Instant::now() + WAIT;
+        while got.lock().unwrap().len() < 2 * frames as usize && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let mut got = got.lock().unwrap().clone();
+        got.sort_by(|a, b| (&a.0, a.1).cmp(&(&b.0, b.1)));
+        let expected: Seen = ["big", "small"]
+            .into_iter()
+            .flat_map(|name| {
+                (0..frames).map(move |seq| {
+                    let large = name == "big" && seq < 3;
+                    let width = if large { 1024 } else { 96 };
+                    let priority = if large && !shm {
+                        Priority::DataLow
+                    } else {
+                        Priority::Data
+                    };
+                    (name.to_string(), seq, width, priority)
+                })
+            })
+            .collect();
+        assert_eq!(got, expected, "shared memory {shm}");
     }
 }

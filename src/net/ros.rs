@@ -395,12 +395,14 @@ impl std::fmt::Debug for RosPublisher {
 impl RosPublisher {
     /// Declares the topic of `view` of `camera` on `session`: the camera's node token
     /// (once per camera and session), the publisher's token and the Zenoh publisher
-    /// (congestion control drop: a slow ROS subscriber loses samples, capture goes on).
+    /// (congestion control drop: a slow ROS subscriber loses samples, capture goes on; at
+    /// `priority`, the view's own, [`super::sink::view_priority`]).
     pub fn declare(
         session: &zenoh::Session,
         cfg: &RosConfig,
         camera: &str,
         view: &str,
+        priority: zenoh::qos::Priority,
     ) -> Result<RosPublisher, RosError> {
         cfg.validate()?;
         let zerr = |what: &'static str, key: &str, e: zenoh::Error| RosError::Zenoh {
@@ -452,6 +454,7 @@ impl RosPublisher {
         let publisher = session
             .declare_publisher(key.clone())
             .congestion_control(zenoh::qos::CongestionControl::Drop)
+            .priority(priority)
             .wait()
             .map_err(|e| zerr("declaring the publisher", &key, e))?;
         let token = session

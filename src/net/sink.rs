@@ -179,9 +179,40 @@ pub const FRAGMENTS_WAIT_US: u32 = 10_000;
 /// the bounded waits of [`DROP_WAIT_US`] and [`FRAGMENTS_WAIT_US`].
 pub const DATA_QUEUE_BATCHES: u32 = 16;
 
+/// Views copied into the transport at least this large, header included, go at Zenoh's
+/// DataLow priority, the others at Data ([`view_priority`]).
+pub const LOW_PRIORITY_BYTES: usize = 512 * 1024;
+
+/// The priority of a view's samples of `bytes` (header included): DataLow when they are
+/// copied into the transport (`lends` false: the camera lends no shared memory, its views
+/// go express) and at least [`LOW_PRIORITY_BYTES`], else Data.
+///
+/// Zenoh queues at most [`DATA_QUEUE_BATCHES`] batches of 64 KiB (1 MiB) for a peer and a
+/// priority, and an Rgb8 frame's default views are 1.1 MB (`whole` 768 KiB, the other four
+/// 320 KiB). All at Data, the last views of a frame found the queue full and waited for
+/// Zenoh's transmit thread, which a loaded host could hold past [`DROP_WAIT_US`]: over TCP
+/// beside two processes burning 4 ms of every 10 ms, 42 views (all of them small ones,
+/// queued behind `whole`) were lost in 24 cases. With the views of half a queue or more at
+/// DataLow, each priority's queue takes a frame's views at once: none lost in 24,
+/// alternated, and the other views' p50 lower in 23 of the 24 pairs, as they no longer
+/// wait behind `whole` (`benches/results/net-2026-12-24-priority.txt`). A camera that
+/// lends shared memory keeps every view at Data: its samples are a few bytes on the wire
+/// to a peer on the same host, and one priority lets a frame's views share one batch (with
+/// `whole` at DataLow its p50 median was 0.05 ms higher). A peer that cannot map the camera's
+/// shared memory gets those views copied, all at Data; with `shared_memory_mb: 0` a
+/// camera's views are copied for every peer and spread as above (README, "Publishing over
+/// Zenoh").
+pub fn view_priority(bytes: usize, lends: bool) -> Priority {
+    if lends || bytes < LOW_PRIORITY_BYTES {
+        Priority::Data
+    } else {
+        Priority::DataLow
+    }
+}
+
 /// The publisher's transmit settings [`open_session`] puts into a configuration:
 /// [`DROP_WAIT_US`] and [`FRAGMENTS_WAIT_US`] before a view is dropped,
-/// [`DATA_QUEUE_BATCHES`] for the Data priority.
+/// [`DATA_QUEUE_BATCHES`] for the Data and DataLow priorities.
 pub fn tune_publisher(config: &mut zenoh::Config) -> Result<(), NetError> {
     let queue = "transport/link/tx/queue";
     let drop = format!("{queue}/congestion_control/drop");
@@ -192,6 +223,10 @@ pub fn tune_publisher(config: &mut zenoh::Config) -> Result<(), NetError> {
             FRAGMENTS_WAIT_US.to_string(),
         ),
         (format!("{queue}/size/data"), DATA_QUEUE_BATCHES.to_string()),
+        (
+            format!("{queue}/size/data_low"),
+            DATA_QUEUE_BATCHES.to_string(),
+        ),
     ] {
         config
             .insert_json5(&key, &value)
@@ -469,11 +504,14 @@ pub struct NetCamera {
     slice_us: u32,
 }
 
+/// A publisher on `key`. Samples that wait for room (Block: status changes) go at
+/// InteractiveHigh, ahead of any view; the others at `priority` (see [`view_priority`]).
 fn declare_publisher(
     session: &Session,
     key: String,
     congestion: CongestionControl,
     express: bool,
+    priority: Priority,
     encoding: Encoding,
 ) -> Result<Publisher<'static>, NetError> {
     session
@@ -483,7 +521,7 @@ fn declare_publisher(
         .priority(if congestion == CongestionControl::Block {
             Priority::InteractiveHigh
         } else {
-            Priority::Data
+            priority
         })
         .encoding(encoding)
         .wait()
@@ -538,6 +576,7 @@ impl NetCamera {
             format!("fovea/{camera}/stats"),
             CongestionControl::Drop,
             false,
+            Priority::Data,
             Encoding::APPLICATION_JSON,
         )?;
         let shm = match options.shared_memory_mb {
@@ -674,6 +713,8 @@ impl Counts {
 struct ViewPub {
     spec: Arc<ViewSpec>,
     hash: u64,
+    /// Its samples' priority ([`view_priority`]), for the size it was declared at.
+    priority: Priority,
     lane: Lane,
 }
 
@@ -891,6 +932,12 @@ impl Publishing {
     }
 }
 
+/// The bytes of `frame`'s sample: header and pixels.
+fn sample_bytes(frame: &ViewFrame) -> usize {
+    let img = &frame.image;
+    HEADER_LEN + img.width * img.height * img.kind.channels()
+}
+
 /// A sample copied out of the view: header, then pixels.
 fn copied(header: &ViewHeader, pixels: &[u8]) -> ZBytes {
     let mut v = Vec::with_capacity(HEADER_LEN + pixels.len());
@@ -1004,8 +1051,14 @@ impl ZenohSink {
         self.counts.put_error(&self.camera, key, e);
     }
 
-    /// A view seen for the first time: its publishers, and its lane.
-    fn declare_view(&self, frame: &ViewFrame) -> Result<ViewPub, SinkError> {
+    /// The priority `frame`'s samples go at ([`view_priority`]).
+    fn priority_of(&self, frame: &ViewFrame) -> Priority {
+        view_priority(sample_bytes(frame), self.lender.is_some())
+    }
+
+    /// A view seen for the first time, or at a size that changes its priority: its
+    /// publishers, and its lane.
+    fn declare_view(&self, frame: &ViewFrame, priority: Priority) -> Result<ViewPub, SinkError> {
         let key = format!("fovea/{}/view/{}", self.camera, frame.view);
         // Views rendered in shared memory are put one after another from this thread and
         // share the transport's batches (not express); copied ones go out on their own.
@@ -1014,21 +1067,29 @@ impl ZenohSink {
             key,
             CongestionControl::Drop,
             self.lender.is_none(),
+            priority,
             Encoding::APPLICATION_OCTET_STREAM,
         )
         .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
         // A ROS topic that cannot be declared costs the ROS side only.
         let ros = self.ros.as_ref().and_then(|cfg| {
-            super::ros::RosPublisher::declare(&self.session, cfg, &self.camera, &frame.view)
-                .inspect_err(|e| {
-                    tracing::warn!(
-                        "camera {}: view {}: no ROS 2 topic: {}",
-                        self.camera,
-                        frame.view,
-                        crate::error::Chain(e)
-                    );
-                })
-                .ok()
+            super::ros::RosPublisher::declare(
+                &self.session,
+                cfg,
+                &self.camera,
+                &frame.view,
+                // Always a copy (CDR), so by size alone.
+                view_priority(sample_bytes(frame), false),
+            )
+            .inspect_err(|e| {
+                tracing::warn!(
+                    "camera {}: view {}: no ROS 2 topic: {}",
+                    self.camera,
+                    frame.view,
+                    crate::error::Chain(e)
+                );
+            })
+            .ok()
         });
         let publishing = Publishing {
             camera: self.camera.clone(),
@@ -1041,13 +1102,24 @@ impl ZenohSink {
         Ok(ViewPub {
             hash: view_hash(&frame.spec),
             spec: frame.spec.clone(),
+            priority,
             lane: Lane::start(&frame.view, publishing),
         })
     }
 
     fn view(&mut self, frame: &Arc<ViewFrame>) -> Result<(), SinkError> {
+        let priority = self.priority_of(frame);
+        if self
+            .views
+            .get(&frame.view)
+            .is_some_and(|vp| vp.priority != priority)
+        {
+            // Resized across LOW_PRIORITY_BYTES (a reload): declared again at the other
+            // priority, after its lane has put what it holds.
+            self.views.remove(&frame.view);
+        }
         if !self.views.contains_key(&frame.view) {
-            let vp = self.declare_view(frame)?;
+            let vp = self.declare_view(frame, priority)?;
             self.views.insert(frame.view.clone(), vp);
         }
         let Some(vp) = self.views.get_mut(&frame.view) else {
@@ -1188,8 +1260,15 @@ impl Sink for ZenohSink {
 
     fn open(&mut self, stream: &StreamInfo) -> Result<(), SinkError> {
         let declare = |key: String, cc, express| {
-            declare_publisher(&self.session, key, cc, express, Encoding::APPLICATION_JSON)
-                .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))
+            declare_publisher(
+                &self.session,
+                key,
+                cc,
+                express,
+                Priority::Data,
+                Encoding::APPLICATION_JSON,
+            )
+            .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))
         };
         self.status = Some(declare(
             format!("fovea/{}/status", self.camera),
@@ -1292,6 +1371,19 @@ mod tests {
     /// default) and 10 ms more for a fragmented one (50 ms by default), and changes nothing
     /// else of the queue.
     #[test]
+    fn copied_views_of_half_a_queue_or_more_go_at_data_low_and_lent_ones_at_data() {
+        assert_eq!(view_priority(LOW_PRIORITY_BYTES - 1, false), Priority::Data);
+        assert_eq!(view_priority(LOW_PRIORITY_BYTES, false), Priority::DataLow);
+        assert_eq!(view_priority(64 << 20, true), Priority::Data);
+        // The default views of an Rgb8 frame: `whole` (512×512) low, the rest not.
+        assert_eq!(
+            view_priority(HEADER_LEN + 512 * 512 * 3, false),
+            Priority::DataLow
+        );
+        assert_eq!(view_priority(HEADER_LEN + 512 * 512, false), Priority::Data);
+    }
+
+    #[test]
     fn the_publisher_queues_16_batches_of_views_and_waits_3_then_10_ms_more_for_fragments() {
         let mut config = zenoh::Config::default();
         let q = "transport/link/tx/queue";
@@ -1300,12 +1392,13 @@ mod tests {
         assert_eq!(get(&config, &format!("{drop}/wait_before_drop")), "1000");
         tune_publisher(&mut config).unwrap();
         assert_eq!(get(&config, &format!("{q}/size/data")), "16");
+        assert_eq!(get(&config, &format!("{q}/size/data_low")), "16");
         assert_eq!(get(&config, &format!("{drop}/wait_before_drop")), "3000");
         assert_eq!(
             get(&config, &format!("{drop}/max_wait_before_drop_fragments")),
             "10000"
         );
-        for other in ["control", "real_time", "interactive_high", "data_low"] {
+        for other in ["control", "real_time", "interactive_high", "data_high"] {
             assert_eq!(get(&config, &format!("{q}/size/{other}")), "2", "{other}");
         }
         assert_eq!(
