@@ -95,9 +95,75 @@ pub fn current_us() -> std::io::Result<u64> {
     Ok(u64::try_from(i32::from_ne_bytes(buf)).unwrap_or(0))
 }
 
+/// How the host's idle cores sleep, read from sysfs under `root` (`/` on a real host), for
+/// a benchmark's report: the cpuidle driver and governor and, under the `haltpoll` driver
+/// of a KVM guest, how long an idle vCPU polls before it halts (`guest_halt_poll_ns`; 0,
+/// as some hosts set it on the guest's kernel command line, means it halts at once, and
+/// every wake-up is then an exit to the host). What cannot be read is said so.
+pub fn idle_setup_at(root: &Path) -> String {
+    let read = |p: &str| {
+        std::fs::read_to_string(root.join(p))
+            .ok()
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    };
+    let cpuidle = "sys/devices/system/cpu/cpuidle";
+    let driver = read(&format!("{cpuidle}/current_driver"));
+    let governor = read(&format!("{cpuidle}/current_governor"))
+        .or_else(|| read(&format!("{cpuidle}/current_governor_ro")));
+    let mut text = format!(
+        "cpuidle driver {}, governor {}",
+        driver.as_deref().unwrap_or("unknown"),
+        governor.as_deref().unwrap_or("unknown")
+    );
+    if driver.as_deref() == Some("haltpoll") {
+        match read("sys/module/haltpoll/parameters/guest_halt_poll_ns") {
+            Some(ns) if ns == "0" => text += ", guest halt polling off (guest_halt_poll_ns 0)",
+            Some(ns) => text += &format!(", guest halt polling up to {ns} ns"),
+            None => text += ", guest halt polling unknown",
+        }
+    }
+    text
+}
+
+/// [`idle_setup_at`] of this host.
+pub fn idle_setup() -> String {
+    idle_setup_at(Path::new("/"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_idle_setup_names_driver_governor_and_halt_polling_and_says_what_is_unknown() {
+        let dir = std::env::temp_dir().join(format!("fovea-idle-{}", std::process::id()));
+        let cpuidle = dir.join("sys/devices/system/cpu/cpuidle");
+        let haltpoll = dir.join("sys/module/haltpoll/parameters");
+        std::fs::create_dir_all(&cpuidle).unwrap();
+        std::fs::create_dir_all(&haltpoll).unwrap();
+        assert_eq!(
+            idle_setup_at(&dir),
+            "cpuidle driver unknown, governor unknown"
+        );
+        std::fs::write(cpuidle.join("current_driver"), "haltpoll\n").unwrap();
+        std::fs::write(cpuidle.join("current_governor_ro"), "haltpoll\n").unwrap();
+        assert_eq!(
+            idle_setup_at(&dir),
+            "cpuidle driver haltpoll, governor haltpoll, guest halt polling unknown"
+        );
+        std::fs::write(haltpoll.join("guest_halt_poll_ns"), "0\n").unwrap();
+        assert!(idle_setup_at(&dir).ends_with("guest halt polling off (guest_halt_poll_ns 0)"));
+        std::fs::write(haltpoll.join("guest_halt_poll_ns"), "200000\n").unwrap();
+        assert!(idle_setup_at(&dir).ends_with("guest halt polling up to 200000 ns"));
+        std::fs::write(cpuidle.join("current_driver"), "intel_idle\n").unwrap();
+        std::fs::write(cpuidle.join("current_governor"), "menu\n").unwrap();
+        assert_eq!(
+            idle_setup_at(&dir),
+            "cpuidle driver intel_idle, governor menu"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn an_out_of_range_latency_is_refused_before_the_device_is_touched() {

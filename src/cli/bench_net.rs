@@ -991,7 +991,7 @@ pub fn run(args: NetArgs) -> Result<()> {
          the sink's channel dropped; whole split into (publication → the sink's send, the \
          send → receive) p50; in place = views sent from the shared memory they were \
          rendered in; Zenoh subscribers over {}, runtime {}, out-of-process subscribers' \
-         scheduler slice {}, the publisher's delivery threads' {}{}\n{}{losses}",
+         scheduler slice {}, the publisher's delivery threads' {}{}; host: {}\n{}{losses}",
         args.subscribers,
         args.frames,
         if args.link == Link::Unix {
@@ -1005,6 +1005,7 @@ pub fn run(args: NetArgs) -> Result<()> {
         slice_text(args.subscriber_slice_us),
         slice_text(args.publisher_slice_us),
         extra,
+        fovea::cpu_latency::idle_setup(),
         table(&rows)
     ))
 }
