@@ -606,6 +606,42 @@ fn bench_net_measures_subscribers_in_other_processes() {
     }
 }
 
+/// `--publisher-shm`: over TCP the publisher renders into its pool as the daemon does by
+/// default, and a subscriber that maps no shared memory gets the views copied by Zenoh.
+#[test]
+fn bench_net_over_tcp_with_the_publishers_pool_sends_lent_views_copied_by_zenoh() {
+    let runs = bench_net(&[
+        "--frames",
+        "10",
+        "--transports",
+        "tcp",
+        "--placement",
+        "in",
+        "--subscribers",
+        "1",
+        "--publisher-shm",
+    ]);
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    let r = &runs[0];
+    assert_eq!(r["publisher_shm"], true, "{r}");
+    // Rendered into the pool (4 of the 5 default views are large enough), and received by
+    // a subscriber that maps no shared memory.
+    assert!(r["in_place"].as_f64().unwrap() > 0.5, "{r}");
+    assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
+    let plain = bench_net(&[
+        "--frames",
+        "10",
+        "--transports",
+        "tcp",
+        "--placement",
+        "in",
+        "--subscribers",
+        "1",
+    ]);
+    assert_eq!(plain[0]["publisher_shm"], false, "{plain:?}");
+    assert_eq!(plain[0]["in_place"].as_f64(), Some(0.0), "{plain:?}");
+}
+
 /// The bench's other link and runtime: subscribers over a Unix socket, with Zenoh's
 /// default runtime.
 #[test]

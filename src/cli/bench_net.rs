@@ -118,6 +118,12 @@ pub struct NetArgs {
     /// the others got beside it. Default: none.
     #[arg(long, value_parser = parse_slow_ms)]
     slow_subscriber_ms: Option<f64>,
+    /// Over TCP, give the publisher its shared-memory pool all the same, as the daemon has
+    /// by default: its views are rendered into the pool and Zenoh copies them for each
+    /// subscriber (none of which maps the memory here), as for a client without shared
+    /// memory beside others with it.
+    #[arg(long)]
+    publisher_shm: bool,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
@@ -251,6 +257,8 @@ struct Run {
     cpu_latency_us: Option<u32>,
     /// A slow subscriber beside the measured ones (Zenoh runs): its time per sample, ms.
     slow_subscriber_ms: Option<f64>,
+    /// Over TCP, the publisher had its shared-memory pool (`--publisher-shm`).
+    publisher_shm: bool,
 }
 
 fn loadavg() -> f64 {
@@ -597,6 +605,9 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         }
         Transport::Tcp | Transport::Shm => {
             let shm = case.transport == Transport::Shm;
+            // The subscribers map shared memory only in the shm case; the publisher has it
+            // over TCP too with --publisher-shm.
+            let publisher_shm = shm || args.publisher_shm;
             let listen = if args.link == Link::Unix {
                 let path = std::env::temp_dir().join(format!(
                     "fovea-bench-net-{}-{}.sock",
@@ -612,7 +623,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
                 ..NetConfig::default()
             };
             let mut config = net.zenoh_config()?;
-            if !shm {
+            if !publisher_shm {
                 config
                     .insert_json5("transport/shared_memory/enabled", "false")
                     .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -640,7 +651,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
                 views,
                 Clock::Recording,
                 PublishOptions {
-                    shared_memory_mb: if shm { 128 } else { 0 },
+                    shared_memory_mb: if publisher_shm { 128 } else { 0 },
                     depth: 8,
                     ..PublishOptions::default()
                 },
@@ -782,6 +793,7 @@ fn one_run(case: &Case, calib: &Calibration, views: &ViewConfig, args: &NetArgs)
         slow_subscriber_ms: args
             .slow_subscriber_ms
             .filter(|_| case.transport != Transport::Channel),
+        publisher_shm: case.transport == Transport::Tcp && args.publisher_shm,
     })
 }
 
@@ -982,7 +994,12 @@ pub fn run(args: NetArgs) -> Result<()> {
         args.slow_subscriber_ms.map_or(String::new(), |ms| format!(
             "; beside the Zenoh subscribers, one more (a process) taking {ms} ms a sample, not \
              counted"
-        ))
+        )) + if args.publisher_shm {
+            "; over TCP too the publisher has its shared-memory pool (Zenoh copies the views \
+             for the subscribers)"
+        } else {
+            ""
+        }
     );
     print_out(&format!(
         "{} subscribers (subs: in = sessions of this process, out = a process each), {} \
