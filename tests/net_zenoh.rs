@@ -610,36 +610,31 @@ fn bench_net_measures_subscribers_in_other_processes() {
 /// default, and a subscriber that maps no shared memory gets the views copied by Zenoh.
 #[test]
 fn bench_net_over_tcp_with_the_publishers_pool_sends_lent_views_copied_by_zenoh() {
-    let runs = bench_net(&[
-        "--frames",
-        "10",
-        "--transports",
-        "tcp",
-        "--placement",
-        "in",
-        "--subscribers",
-        "1",
-        "--publisher-shm",
-    ]);
-    assert_eq!(runs.len(), 1, "{runs:?}");
-    let r = &runs[0];
+    let tcp_run = |extra: &[&str]| {
+        let mut args = vec![
+            "--frames",
+            "10",
+            "--transports",
+            "tcp",
+            "--placement",
+            "in",
+            "--subscribers",
+            "1",
+        ];
+        args.extend_from_slice(extra);
+        let runs = bench_net(&args);
+        assert_eq!(runs.len(), 1, "{runs:?}");
+        runs[0].clone()
+    };
+    let r = tcp_run(&["--publisher-shm"]);
     assert_eq!(r["publisher_shm"], true, "{r}");
     // Rendered into the pool (4 of the 5 default views are large enough), and received by
     // a subscriber that maps no shared memory.
     assert!(r["in_place"].as_f64().unwrap() > 0.5, "{r}");
     assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
-    let plain = bench_net(&[
-        "--frames",
-        "10",
-        "--transports",
-        "tcp",
-        "--placement",
-        "in",
-        "--subscribers",
-        "1",
-    ]);
-    assert_eq!(plain[0]["publisher_shm"], false, "{plain:?}");
-    assert_eq!(plain[0]["in_place"].as_f64(), Some(0.0), "{plain:?}");
+    let plain = tcp_run(&[]);
+    assert_eq!(plain["publisher_shm"], false, "{plain}");
+    assert_eq!(plain["in_place"].as_f64(), Some(0.0), "{plain}");
 }
 
 /// The bench's other link and runtime: subscribers over a Unix socket, with Zenoh's
@@ -737,6 +732,17 @@ fn sized_view_frame(
     }
 }
 
+/// `net`'s sink, opened on a 96×64 GREY stream once the subscriber declared just before
+/// has had time to reach the publisher.
+fn opened_sink(net: &NetCamera) -> fovea::net::ZenohSink {
+    use fovea::pipeline::Sink;
+    std::thread::sleep(Duration::from_millis(300));
+    let mut sink = net.sink();
+    let stream: StreamInfo = pattern("GREY:96x64@30", Duration::ZERO).stream().clone();
+    sink.open(&stream).unwrap();
+    sink
+}
+
 /// Each view is published from a thread of its own: every view of every frame arrives,
 /// each view's frames in order, and the sink's report (read once its lanes are drained)
 /// counts every one, also the last frame's, offered just before the end.
@@ -769,10 +775,7 @@ fn every_view_of_every_frame_arrives_in_order_from_its_own_lane() {
         })
         .wait()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
-    let mut sink = net.sink();
-    let stream: StreamInfo = pattern("GREY:96x64@30", Duration::ZERO).stream().clone();
-    sink.open(&stream).unwrap();
+    let mut sink = opened_sink(&net);
     let names = ["a", "b", "c"];
     let frames = 40u64;
     for seq in 0..frames {
@@ -838,10 +841,7 @@ fn large_copied_views_go_at_data_low_and_the_others_at_data() {
             })
             .wait()
             .unwrap();
-        std::thread::sleep(Duration::from_millis(300));
-        let mut sink = net.sink();
-        let stream: StreamInfo = pattern("GREY:96x64@30", Duration::ZERO).stream().clone();
-        sink.open(&stream).unwrap();
+        let mut sink = opened_sink(&net);
         let spec = &config.views[0];
         let frames = 6u64;
         for seq in 0..frames {

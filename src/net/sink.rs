@@ -713,8 +713,9 @@ impl Counts {
 struct ViewPub {
     spec: Arc<ViewSpec>,
     hash: u64,
-    /// Its samples' priority ([`view_priority`]), for the size it was declared at.
-    priority: Priority,
+    /// Whether it was declared for samples of [`LOW_PRIORITY_BYTES`] or more (its
+    /// priority and its ROS 2 topic's, [`view_priority`]).
+    large: bool,
     lane: Lane,
 }
 
@@ -1051,14 +1052,10 @@ impl ZenohSink {
         self.counts.put_error(&self.camera, key, e);
     }
 
-    /// The priority `frame`'s samples go at ([`view_priority`]).
-    fn priority_of(&self, frame: &ViewFrame) -> Priority {
-        view_priority(sample_bytes(frame), self.lender.is_some())
-    }
-
     /// A view seen for the first time, or at a size that changes its priority: its
     /// publishers, and its lane.
-    fn declare_view(&self, frame: &ViewFrame, priority: Priority) -> Result<ViewPub, SinkError> {
+    fn declare_view(&self, frame: &ViewFrame) -> Result<ViewPub, SinkError> {
+        let bytes = sample_bytes(frame);
         let key = format!("fovea/{}/view/{}", self.camera, frame.view);
         // Views rendered in shared memory are put one after another from this thread and
         // share the transport's batches (not express); copied ones go out on their own.
@@ -1067,7 +1064,7 @@ impl ZenohSink {
             key,
             CongestionControl::Drop,
             self.lender.is_none(),
-            priority,
+            view_priority(bytes, self.lender.is_some()),
             Encoding::APPLICATION_OCTET_STREAM,
         )
         .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
@@ -1079,7 +1076,7 @@ impl ZenohSink {
                 &self.camera,
                 &frame.view,
                 // Always a copy (CDR), so by size alone.
-                view_priority(sample_bytes(frame), false),
+                view_priority(bytes, false),
             )
             .inspect_err(|e| {
                 tracing::warn!(
@@ -1102,24 +1099,24 @@ impl ZenohSink {
         Ok(ViewPub {
             hash: view_hash(&frame.spec),
             spec: frame.spec.clone(),
-            priority,
+            large: bytes >= LOW_PRIORITY_BYTES,
             lane: Lane::start(&frame.view, publishing),
         })
     }
 
     fn view(&mut self, frame: &Arc<ViewFrame>) -> Result<(), SinkError> {
-        let priority = self.priority_of(frame);
+        let large = sample_bytes(frame) >= LOW_PRIORITY_BYTES;
         if self
             .views
             .get(&frame.view)
-            .is_some_and(|vp| vp.priority != priority)
+            .is_some_and(|vp| vp.large != large)
         {
-            // Resized across LOW_PRIORITY_BYTES (a reload): declared again at the other
+            // Resized across LOW_PRIORITY_BYTES (a reload): declared again, for the other
             // priority, after its lane has put what it holds.
             self.views.remove(&frame.view);
         }
         if !self.views.contains_key(&frame.view) {
-            let vp = self.declare_view(frame, priority)?;
+            let vp = self.declare_view(frame)?;
             self.views.insert(frame.view.clone(), vp);
         }
         let Some(vp) = self.views.get_mut(&frame.view) else {
