@@ -556,6 +556,30 @@ fn bench_net(args: &[&str]) -> Vec<serde_json::Value> {
     runs.as_array().expect("a list of runs").clone()
 }
 
+/// The one run of `bench net` (640×480 GREY) over `transport` with one subscriber placed
+/// `placement`, `frames` frames, and `extra` arguments.
+fn one_bench_run(
+    transport: &str,
+    placement: &str,
+    frames: &str,
+    extra: &[&str],
+) -> serde_json::Value {
+    let mut args = vec![
+        "--frames",
+        frames,
+        "--transports",
+        transport,
+        "--placement",
+        placement,
+        "--subscribers",
+        "1",
+    ];
+    args.extend_from_slice(extra);
+    let runs = bench_net(&args);
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    runs[0].clone()
+}
+
 /// `fovea bench net` with its subscribers in other processes (the bench starts itself as
 /// each one, with a hidden option) and the replay paced at the target's 30 fps: every
 /// child reports what it received, no view is counted twice, and the 512×512 view's
@@ -610,29 +634,13 @@ fn bench_net_measures_subscribers_in_other_processes() {
 /// default, and a subscriber that maps no shared memory gets the views copied by Zenoh.
 #[test]
 fn bench_net_over_tcp_with_the_publishers_pool_sends_lent_views_copied_by_zenoh() {
-    let tcp_run = |extra: &[&str]| {
-        let mut args = vec![
-            "--frames",
-            "10",
-            "--transports",
-            "tcp",
-            "--placement",
-            "in",
-            "--subscribers",
-            "1",
-        ];
-        args.extend_from_slice(extra);
-        let runs = bench_net(&args);
-        assert_eq!(runs.len(), 1, "{runs:?}");
-        runs[0].clone()
-    };
-    let r = tcp_run(&["--publisher-shm"]);
+    let r = one_bench_run("tcp", "in", "10", &["--publisher-shm"]);
     assert_eq!(r["publisher_shm"], true, "{r}");
     // Rendered into the pool (4 of the 5 default views are large enough), and received by
     // a subscriber that maps no shared memory.
     assert!(r["in_place"].as_f64().unwrap() > 0.5, "{r}");
     assert!(r["views_received"].as_u64().unwrap() > 0, "{r}");
-    let plain = tcp_run(&[]);
+    let plain = one_bench_run("tcp", "in", "10", &[]);
     assert_eq!(plain["publisher_shm"], false, "{plain}");
     assert_eq!(plain["in_place"].as_f64(), Some(0.0), "{plain}");
 }
@@ -641,22 +649,12 @@ fn bench_net_over_tcp_with_the_publishers_pool_sends_lent_views_copied_by_zenoh(
 /// default runtime.
 #[test]
 fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
-    let runs = bench_net(&[
-        "--frames",
-        "10",
-        "--transports",
+    let r = &one_bench_run(
         "shm",
-        "--placement",
         "in",
-        "--subscribers",
-        "1",
-        "--link",
-        "unix",
-        "--subscriber-runtime",
-        "zenoh",
-    ]);
-    assert_eq!(runs.len(), 1, "{runs:?}");
-    let r = &runs[0];
+        "10",
+        &["--link", "unix", "--subscriber-runtime", "zenoh"],
+    );
     assert_eq!(r["link"], "unix", "{r}");
     assert!(r["subscriber_runtime"].is_null(), "{r}");
     assert!(
@@ -673,20 +671,7 @@ fn bench_net_runs_over_a_unix_socket_with_zenohs_default_runtime() {
 #[test]
 fn bench_net_runs_a_slow_subscriber_beside_the_measured_ones_and_leaves_it_out() {
     for placement in ["in", "out"] {
-        let runs = bench_net(&[
-            "--frames",
-            "20",
-            "--transports",
-            "tcp",
-            "--placement",
-            placement,
-            "--subscribers",
-            "1",
-            "--slow-subscriber-ms",
-            "5",
-        ]);
-        assert_eq!(runs.len(), 1, "{runs:?}");
-        let r = &runs[0];
+        let r = &one_bench_run("tcp", placement, "20", &["--slow-subscriber-ms", "5"]);
         assert_eq!(r["slow_subscriber_ms"], 5.0, "{r}");
         let published = r["views_published"].as_u64().unwrap();
         let received = r["views_received"].as_u64().unwrap();

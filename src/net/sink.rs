@@ -1109,13 +1109,11 @@ impl ZenohSink {
         if self
             .views
             .get(&frame.view)
-            .is_some_and(|vp| vp.large != large)
+            .is_none_or(|vp| vp.large != large)
         {
-            // Resized across LOW_PRIORITY_BYTES (a reload): declared again, for the other
-            // priority, after its lane has put what it holds.
+            // New, or resized across LOW_PRIORITY_BYTES (a reload): declared (again, for the
+            // other priority, once the old lane has put what it holds).
             self.views.remove(&frame.view);
-        }
-        if !self.views.contains_key(&frame.view) {
             let vp = self.declare_view(frame)?;
             self.views.insert(frame.view.clone(), vp);
         }
