@@ -794,65 +794,107 @@ fn every_view_of_every_frame_arrives_in_order_from_its_own_lane() {
     }
 }
 
+type Seen = Vec<(String, u64, u32, zenoh::qos::Priority)>;
+
+/// A subscriber on `reader` to camera `camera`'s views: (view, sequence, width, priority)
+/// of each sample it gets.
+fn priorities_seen(
+    reader: &zenoh::Session,
+    camera: &str,
+) -> (zenoh::pubsub::Subscriber<()>, Arc<std::sync::Mutex<Seen>>) {
+    let got: Arc<std::sync::Mutex<Seen>> = Arc::default();
+    let g = got.clone();
+    let sub = reader
+        .declare_subscriber(format!("fovea/{camera}/view/*"))
+        .callback(move |sample| {
+            let (h, _) = ViewHeader::read(&sample.payload().to_bytes()).unwrap();
+            let view = sample.key_expr().as_str().rsplit('/').next().unwrap();
+            g.lock()
+                .unwrap()
+                .push((view.to_string(), h.sequence, h.width, sample.priority()));
+        })
+        .wait()
+        .unwrap();
+    (sub, got)
+}
+
+/// Frames `seqs` of two views, `big` (1024 × 512 GREY, 512 KiB of pixels and the header;
+/// 96 × 64 from frame `shrink_from` on) and `small` (96 × 64), consumed by `sink`.
+fn big_and_small(
+    sink: &mut fovea::net::ZenohSink,
+    spec: &fovea::view::ViewSpec,
+    seqs: std::ops::Range<u64>,
+    shrink_from: u64,
+) {
+    use fovea::pipeline::{Sink, SinkItem};
+    for seq in seqs {
+        let size = if seq < shrink_from {
+            (1024, 512)
+        } else {
+            (96, 64)
+        };
+        for (name, size) in [("big", size), ("small", (96, 64))] {
+            let frame = sized_view_frame(name, spec, seq, size);
+            sink.consume(SinkItem::View(Arc::new(frame))).unwrap();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Wait until `got` holds `n` samples; then they are sorted by view and sequence.
+fn wait_for(got: &std::sync::Mutex<Seen>, n: usize) -> Seen {
+    let deadline = Instant::now() + WAIT;
+    while got.lock().unwrap().len() < n && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut got = got.lock().unwrap().clone();
+    got.sort_by(|a, b| (&a.0, a.1).cmp(&(&b.0, b.1)));
+    got
+}
+
+/// Wait until `net` counts `n` peers that cannot map its shared memory.
+fn wait_copying_peers(net: &NetCamera, n: usize) {
+    let deadline = Instant::now() + WAIT;
+    while net.copying_peers() != n && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert_eq!(net.copying_peers(), n, "peers without shared memory");
+}
+
 /// Copied views of at least `LOW_PRIORITY_BYTES` go at DataLow, the smaller ones at Data
 /// (Zenoh's queue for one priority holds 1 MiB: a frame's views are spread over two); a
 /// view resized across the threshold is declared again at the other priority; a camera
-/// that lends shared memory keeps every view at Data, so a frame's views share batches.
+/// that lends shared memory keeps every view at Data for a peer that maps it, so a frame's
+/// views share batches, and spreads them as copied ones for a peer that cannot (Zenoh
+/// copies them for it).
 #[test]
 fn large_copied_views_go_at_data_low_and_the_others_at_data() {
     use fovea::net::sink::LOW_PRIORITY_BYTES;
-    use fovea::pipeline::{Sink, SinkItem};
-    use std::sync::Mutex;
+    use fovea::pipeline::Sink;
     use zenoh::qos::Priority;
-    // 1024 × 512 GREY: 512 KiB of pixels, plus the header.
-    let big = (1024, 512);
-    assert!(big.0 * big.1 + HEADER_LEN >= LOW_PRIORITY_BYTES);
-    for shm in [false, true] {
+    const { assert!(1024 * 512 + HEADER_LEN >= LOW_PRIORITY_BYTES) };
+    // (the camera lends shared memory, the subscriber maps it)
+    for (shm, mapped) in [(false, false), (true, true), (true, false)] {
         let (session, endpoint) = publisher_session(shm);
         let config = views();
         let net = camera(&session, "prio", &config, if shm { 8 } else { 0 });
-        let reader = client(&endpoint, shm);
-        type Seen = Vec<(String, u64, u32, Priority)>;
-        let got: Arc<Mutex<Seen>> = Arc::default();
-        let g = got.clone();
-        let _sub = reader
-            .declare_subscriber("fovea/prio/view/*")
-            .callback(move |sample| {
-                let (h, _) = ViewHeader::read(&sample.payload().to_bytes()).unwrap();
-                let view = sample.key_expr().as_str().rsplit('/').next().unwrap();
-                g.lock()
-                    .unwrap()
-                    .push((view.to_string(), h.sequence, h.width, sample.priority()));
-            })
-            .wait()
-            .unwrap();
+        let reader = client(&endpoint, mapped);
+        let (_sub, got) = priorities_seen(&reader, "prio");
+        wait_copying_peers(&net, usize::from(shm && !mapped));
         let mut sink = opened_sink(&net);
-        let spec = &config.views[0];
         let frames = 6u64;
-        for seq in 0..frames {
-            // `big` is resized to the small size from frame 3 on.
-            let size = if seq < 3 { big } else { (96, 64) };
-            for (name, size) in [("big", size), ("small", (96, 64))] {
-                let frame = sized_view_frame(name, spec, seq, size);
-                sink.consume(SinkItem::View(Arc::new(frame))).unwrap();
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        // `big` is resized to the small size from frame 3 on.
+        big_and_small(&mut sink, &config.views[0], 0..frames, 3);
         let report = sink.finish().unwrap();
         assert_eq!(report.kept, 2 * frames, "{}", report.summary);
-        let deadline = Instant::now() + WAIT;
-        while got.lock().unwrap().len() < 2 * frames as usize && Instant::now() < deadline {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let mut got = got.lock().unwrap().clone();
-        got.sort_by(|a, b| (&a.0, a.1).cmp(&(&b.0, b.1)));
+        let got = wait_for(&got, 2 * frames as usize);
         let expected: Seen = ["big", "small"]
             .into_iter()
             .flat_map(|name| {
                 (0..frames).map(move |seq| {
                     let large = name == "big" && seq < 3;
                     let width = if large { 1024 } else { 96 };
-                    let priority = if large && !shm {
+                    let priority = if large && !mapped {
                         Priority::DataLow
                     } else {
                         Priority::Data
@@ -861,6 +903,95 @@ fn large_copied_views_go_at_data_low_and_the_others_at_data() {
                 })
             })
             .collect();
-        assert_eq!(got, expected, "shared memory {shm}");
+        assert_eq!(got, expected, "shared memory {shm}, mapped {mapped}");
     }
+}
+
+/// A camera lending shared memory to a peer that maps it puts its large views at Data;
+/// while a second peer that cannot map it is connected, at DataLow (for both peers: one
+/// publisher); once that peer has gone, at Data again. The copying peer gets every view.
+/// The views' ROS 2 topics, whose priority does not change, keep their publishers: the
+/// ROS graph's tokens stay the same.
+#[test]
+fn lent_views_go_at_data_low_only_while_a_peer_cannot_map_them() {
+    use fovea::pipeline::Sink;
+    use zenoh::qos::Priority;
+    let (session, endpoint) = publisher_session(true);
+    let config = views();
+    let mut net = camera(&session, "mixed", &config, 8);
+    net.set_ros(Some(fovea::net::ros::RosConfig {
+        domain_id: 7,
+        namespace: "/robot".into(),
+    }));
+    let local = client(&endpoint, true);
+    let (_sub, got) = priorities_seen(&local, "mixed");
+    wait_copying_peers(&net, 0);
+    let mut sink = opened_sink(&net);
+    let spec = &config.views[0];
+    big_and_small(&mut sink, spec, 0..2, u64::MAX);
+    let ros_tokens = || {
+        let replies = local
+            .liveliness()
+            .get("@ros2_lv/**")
+            .timeout(Duration::from_secs(2))
+            .wait()
+            .unwrap();
+        let mut keys: Vec<String> = std::iter::from_fn(|| replies.recv().ok())
+            .filter_map(|r| r.result().ok().map(|s| s.key_expr().to_string()))
+            .collect();
+        keys.sort();
+        keys
+    };
+    let before = ros_tokens();
+    // The node and one publisher a view.
+    assert_eq!(before.len(), 3, "{before:#?}");
+    let remote = client(&endpoint, false);
+    let (remote_sub, remote_got) = priorities_seen(&remote, "mixed");
+    wait_copying_peers(&net, 1);
+    big_and_small(&mut sink, spec, 2..4, u64::MAX);
+    assert_eq!(ros_tokens(), before, "the ROS 2 graph's tokens");
+    // The remote peer has all it was sent before it goes.
+    let remote_seen = wait_for(&remote_got, 4);
+    drop(remote_sub);
+    remote.close().wait().unwrap();
+    wait_copying_peers(&net, 0);
+    big_and_small(&mut sink, spec, 4..6, u64::MAX);
+    let report = sink.finish().unwrap();
+    assert_eq!(report.kept, 12, "{}", report.summary);
+    let got = wait_for(&got, 12);
+    let big: Vec<(u64, Priority)> = got
+        .iter()
+        .filter(|s| s.0 == "big")
+        .map(|s| (s.1, s.3))
+        .collect();
+    let data_low = |seq: u64| (2..4).contains(&seq);
+    let expected: Vec<(u64, Priority)> = (0..6)
+        .map(|seq| {
+            let p = if data_low(seq) {
+                Priority::DataLow
+            } else {
+                Priority::Data
+            };
+            (seq, p)
+        })
+        .collect();
+    assert_eq!(big, expected, "the big view's priority, frame by frame");
+    assert!(
+        got.iter().all(|s| s.0 != "small" || s.3 == Priority::Data),
+        "small views stay at Data: {got:?}"
+    );
+    let remote_expected: Seen = ["big", "small"]
+        .into_iter()
+        .flat_map(|name| {
+            (2..4).map(move |seq| {
+                let (width, p) = if name == "big" {
+                    (1024, Priority::DataLow)
+                } else {
+                    (96, Priority::Data)
+                };
+                (name.to_string(), seq, width, p)
+            })
+        })
+        .collect();
+    assert_eq!(remote_seen, remote_expected, "what the copying peer got");
 }

@@ -36,13 +36,15 @@ use crate::remap::PixelAllocator;
 use crate::source::{SourceSpec, StreamInfo};
 use crate::view::{ViewConfig, ViewSpec};
 use serde::Deserialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::query::Queryable;
+use zenoh::sample::SampleKind;
+use zenoh::session::{TransportEventsListener, ZenohId};
 use zenoh::shm::{GarbageCollect, PosixShmProviderBackend, ShmProvider, ShmProviderBuilder};
 use zenoh::{Session, Wait};
 
@@ -184,8 +186,8 @@ pub const DATA_QUEUE_BATCHES: u32 = 16;
 pub const LOW_PRIORITY_BYTES: usize = 512 * 1024;
 
 /// The priority of a view's samples of `bytes` (header included): DataLow when they are
-/// copied into the transport (`lends` false: the camera lends no shared memory, its views
-/// go express) and at least [`LOW_PRIORITY_BYTES`], else Data.
+/// copied into the transport for some peer (`lends` false: the camera lends no shared
+/// memory, or a peer cannot map it) and at least [`LOW_PRIORITY_BYTES`], else Data.
 ///
 /// Zenoh queues at most [`DATA_QUEUE_BATCHES`] batches of 64 KiB (1 MiB) for a peer and a
 /// priority, and an Rgb8 frame's default views are 1.1 MB (`whole` 768 KiB, the other four
@@ -196,12 +198,14 @@ pub const LOW_PRIORITY_BYTES: usize = 512 * 1024;
 /// DataLow, each priority's queue takes a frame's views at once: none lost in 24,
 /// alternated, and the other views' p50 lower in 23 of the 24 pairs, as they no longer
 /// wait behind `whole` (`benches/results/net-2026-12-24-priority.txt`). A camera that
-/// lends shared memory keeps every view at Data: its samples are a few bytes on the wire
-/// to a peer on the same host, and one priority lets a frame's views share one batch (with
-/// `whole` at DataLow its p50 median was 0.05 ms higher). A peer that cannot map the camera's
-/// shared memory gets those views copied, all at Data; with `shared_memory_mb: 0` a
-/// camera's views are copied for every peer and spread as above (README, "Publishing over
-/// Zenoh").
+/// lends shared memory keeps every view at Data while every peer maps it: its samples are a
+/// few bytes on the wire to a peer on the same host, and one priority lets a frame's views
+/// share one batch (with `whole` at DataLow its p50 median was 0.05 ms higher). While a
+/// peer that cannot map it is connected (a remote one, or one with shared memory off),
+/// Zenoh copies the lent views for that peer into its queue, so they are spread as copied
+/// ones are ([`NetCamera::copying_peers`]; beside two CPU hogs over TCP 5 views were lost
+/// in 12 cases with them all at Data). With `shared_memory_mb: 0` a camera's views are
+/// copied for every peer (README, "Publishing over Zenoh").
 pub fn view_priority(bytes: usize, lends: bool) -> Priority {
     if lends || bytes < LOW_PRIORITY_BYTES {
         Priority::Data
@@ -498,6 +502,9 @@ pub struct NetCamera {
     shm: Option<Arc<ShmProvider<PosixShmProviderBackend>>>,
     stats: Publisher<'static>,
     _info: Queryable<()>,
+    /// The connected peers that do not map shared memory, kept by `_transports`.
+    copying: Arc<CopyingPeers>,
+    _transports: Option<TransportEventsListener<()>>,
     /// Also publish each view as a ROS 2 image ([`super::ros`]).
     ros: Option<super::ros::RosConfig>,
     /// The scheduler slice of the sink's delivery threads, µs ([`super::slice`]).
@@ -590,6 +597,12 @@ impl NetCamera {
                     })?,
             )),
         };
+        let copying = Arc::new(CopyingPeers::default());
+        // Only a camera that lends shared memory has views whose priority depends on it.
+        let transports = match shm {
+            Some(_) => Some(copying.watch(session, camera)?),
+            None => None,
+        };
         Ok(NetCamera {
             session: session.clone(),
             camera: camera.to_string(),
@@ -598,6 +611,8 @@ impl NetCamera {
             shm,
             stats,
             _info: info,
+            copying,
+            _transports: transports,
             ros: None,
             slice_us: super::slice::PUBLISHER_SLICE_US,
         })
@@ -640,6 +655,7 @@ impl NetCamera {
             attention: None,
             calibration_hash: lock(&self.state).current.calibration_hash,
             counts: Arc::new(Counts::default()),
+            copying: self.copying.clone(),
             ros: self.ros.clone(),
             slice_us: self.slice_us,
             sliced: false,
@@ -682,6 +698,74 @@ impl NetCamera {
     pub fn options(&self) -> &PublishOptions {
         &self.options
     }
+
+    /// How many connected peers cannot map the camera's shared memory (0 when it has
+    /// none: then every view is copied anyway). While there is one, Zenoh copies the lent
+    /// views for it and the large ones go at DataLow ([`view_priority`]).
+    pub fn copying_peers(&self) -> usize {
+        self.copying.count()
+    }
+}
+
+/// The session's peers whose transport does not map shared memory, by Zenoh id, kept
+/// from Zenoh's transport events.
+#[derive(Default)]
+struct CopyingPeers {
+    ids: Mutex<HashSet<ZenohId>>,
+    /// `ids.len()`, read by the sink once per view.
+    count: AtomicUsize,
+}
+
+impl CopyingPeers {
+    fn count(&self) -> usize {
+        self.count.load(Ordering::Relaxed)
+    }
+
+    /// Follow `session`'s transports (those already open included) from now on.
+    fn watch(
+        self: &Arc<Self>,
+        session: &Session,
+        camera: &str,
+    ) -> Result<TransportEventsListener<()>, NetError> {
+        let peers = self.clone();
+        let name = camera.to_string();
+        session
+            .info()
+            .transport_events_listener()
+            .history(true)
+            .callback(move |event| {
+                let t = event.transport();
+                let mut ids = lock(&peers.ids);
+                let changed = match event.kind() {
+                    SampleKind::Put => !t.is_shm() && ids.insert(*t.zid()),
+                    SampleKind::Delete => ids.remove(t.zid()),
+                };
+                peers.count.store(ids.len(), Ordering::Relaxed);
+                if !changed {
+                    return;
+                }
+                let n = ids.len();
+                if event.kind() == SampleKind::Put {
+                    tracing::info!(
+                        "camera {name}: peer {} cannot map shared memory ({n} such peer(s)): \
+                         Zenoh copies the views for it, the large ones at DataLow",
+                        t.zid()
+                    );
+                } else {
+                    tracing::info!(
+                        "camera {name}: peer {} gone ({n} peer(s) left that cannot map shared \
+                         memory)",
+                        t.zid()
+                    );
+                }
+            })
+            .wait()
+            .map_err(|e| NetError::Declare {
+                what: "a transport listener",
+                key: format!("the session's transports (camera {camera})"),
+                message: e.to_string(),
+            })
+    }
 }
 
 /// What a camera's sink and its lanes counted (shared: each lane publishes on its own
@@ -713,9 +797,8 @@ impl Counts {
 struct ViewPub {
     spec: Arc<ViewSpec>,
     hash: u64,
-    /// Whether it was declared for samples of [`LOW_PRIORITY_BYTES`] or more (its
-    /// priority and its ROS 2 topic's, [`view_priority`]).
-    large: bool,
+    /// What it was declared for ([`ZenohSink::class`]).
+    class: (Priority, bool),
     lane: Lane,
 }
 
@@ -817,6 +900,12 @@ impl Lane {
             p.counts
                 .put_error(&p.camera, &key, &"its publishing thread has ended");
         }
+    }
+
+    /// Let the lane publish what it holds, end its thread, and hand over its ROS 2 topic.
+    fn into_ros(mut self) -> Option<super::ros::RosPublisher> {
+        self.close();
+        Arc::get_mut(&mut self.publishing).and_then(|p| p.ros.take())
     }
 
     /// Let the lane publish what it holds, then end its thread.
@@ -1018,6 +1107,8 @@ pub struct ZenohSink {
     attention: Option<Publisher<'static>>,
     calibration_hash: u64,
     counts: Arc<Counts>,
+    /// The camera's peers that cannot map its shared memory.
+    copying: Arc<CopyingPeers>,
     ros: Option<super::ros::RosConfig>,
     /// The delivery threads' scheduler slice, µs, and whether this sink's thread has it.
     slice_us: u32,
@@ -1052,10 +1143,22 @@ impl ZenohSink {
         self.counts.put_error(&self.camera, key, e);
     }
 
-    /// A view seen for the first time, or at a size that changes its priority: its
-    /// publishers, and its lane.
-    fn declare_view(&self, frame: &ViewFrame) -> Result<ViewPub, SinkError> {
-        let bytes = sample_bytes(frame);
+    /// The priority of a view's samples of `bytes` (header included) now, and whether they
+    /// are large (what its ROS 2 topic's priority follows: always copies).
+    fn class(&self, bytes: usize) -> (Priority, bool) {
+        let lends = self.lender.is_some() && self.copying.count() == 0;
+        (view_priority(bytes, lends), bytes >= LOW_PRIORITY_BYTES)
+    }
+
+    /// A view seen for the first time, or with samples of another `class`: its publishers
+    /// (`ros`, its ROS 2 topic, kept when its priority is the same), and its lane.
+    fn declare_view(
+        &self,
+        frame: &ViewFrame,
+        class: (Priority, bool),
+        ros: Option<super::ros::RosPublisher>,
+    ) -> Result<ViewPub, SinkError> {
+        let (priority, large) = class;
         let key = format!("fovea/{}/view/{}", self.camera, frame.view);
         // Views rendered in shared memory are put one after another from this thread and
         // share the transport's batches (not express); copied ones go out on their own.
@@ -1064,19 +1167,20 @@ impl ZenohSink {
             key,
             CongestionControl::Drop,
             self.lender.is_none(),
-            view_priority(bytes, self.lender.is_some()),
+            priority,
             Encoding::APPLICATION_OCTET_STREAM,
         )
         .map_err(|e| SinkError::Other(crate::error::Chain(&e).to_string()))?;
         // A ROS topic that cannot be declared costs the ROS side only.
-        let ros = self.ros.as_ref().and_then(|cfg| {
+        let ros = ros.or_else(|| {
+            let cfg = self.ros.as_ref()?;
             super::ros::RosPublisher::declare(
                 &self.session,
                 cfg,
                 &self.camera,
                 &frame.view,
                 // Always a copy (CDR), so by size alone.
-                view_priority(bytes, false),
+                view_priority(if large { LOW_PRIORITY_BYTES } else { 0 }, false),
             )
             .inspect_err(|e| {
                 tracing::warn!(
@@ -1099,22 +1203,28 @@ impl ZenohSink {
         Ok(ViewPub {
             hash: view_hash(&frame.spec),
             spec: frame.spec.clone(),
-            large: bytes >= LOW_PRIORITY_BYTES,
+            class,
             lane: Lane::start(&frame.view, publishing),
         })
     }
 
     fn view(&mut self, frame: &Arc<ViewFrame>) -> Result<(), SinkError> {
-        let large = sample_bytes(frame) >= LOW_PRIORITY_BYTES;
+        let class = self.class(sample_bytes(frame));
         if self
             .views
             .get(&frame.view)
-            .is_none_or(|vp| vp.large != large)
+            .is_none_or(|vp| vp.class != class)
         {
-            // New, or resized across LOW_PRIORITY_BYTES (a reload): declared (again, for the
-            // other priority, once the old lane has put what it holds).
-            self.views.remove(&frame.view);
-            let vp = self.declare_view(frame)?;
+            // New, resized across LOW_PRIORITY_BYTES (a reload), or a peer that cannot map
+            // the lent views came or went: declared (again, for the other priority, once the
+            // old lane has put what it holds). A ROS 2 topic whose priority stays is kept, so
+            // the ROS graph does not see its publisher go and come back.
+            let ros = self
+                .views
+                .remove(&frame.view)
+                .filter(|old| old.class.1 == class.1)
+                .and_then(|old| old.lane.into_ros());
+            let vp = self.declare_view(frame, class, ros)?;
             self.views.insert(frame.view.clone(), vp);
         }
         let Some(vp) = self.views.get_mut(&frame.view) else {
