@@ -125,23 +125,6 @@ fn free_port() -> u16 {
         .port()
 }
 
-fn tokens(session: &zenoh::Session) -> Vec<String> {
-    let replies = session
-        .liveliness()
-        .get("@ros2_lv/**")
-        .timeout(Duration::from_secs(2))
-        .wait()
-        .unwrap();
-    let mut keys = Vec::new();
-    while let Ok(r) = replies.recv() {
-        if let Ok(s) = r.result() {
-            keys.push(s.key_expr().as_str().to_string());
-        }
-    }
-    keys.sort();
-    keys
-}
-
 #[test]
 fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_tokens() {
     let port = free_port();
@@ -173,10 +156,10 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
     // The graph: one node token, one publisher token per view.
     let zid = daemon.zid().to_string();
     let deadline = Instant::now() + Duration::from_secs(10);
-    let mut seen = tokens(&ros_side);
+    let mut seen = common::ros_tokens(&ros_side);
     while seen.len() < 3 && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
-        seen = tokens(&ros_side);
+        seen = common::ros_tokens(&ros_side);
     }
     assert_eq!(seen.len(), 3, "{seen:#?}");
     let node = seen.iter().find(|t| t.contains("/NN/")).unwrap();
@@ -266,17 +249,17 @@ fn a_zenoh_subscriber_receives_the_views_with_rmw_zenohs_key_attachment_and_toke
 
     // Dropping the publishers withdraws the tokens, the node's with the last one.
     drop(fovea_pub);
-    let after_one = tokens(&ros_side);
+    let after_one = common::ros_tokens(&ros_side);
     assert!(
         after_one.iter().any(|t| t.contains("/NN/")),
         "{after_one:#?}"
     );
     drop(para_pub);
     let deadline = Instant::now() + Duration::from_secs(10);
-    let mut left = tokens(&ros_side);
+    let mut left = common::ros_tokens(&ros_side);
     while !left.is_empty() && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(100));
-        left = tokens(&ros_side);
+        left = common::ros_tokens(&ros_side);
     }
     assert!(left.is_empty(), "tokens left: {left:#?}");
     drop(sub);

@@ -929,27 +929,14 @@ fn lent_views_go_at_data_low_only_while_a_peer_cannot_map_them() {
     let mut sink = opened_sink(&net);
     let spec = &config.views[0];
     big_and_small(&mut sink, spec, 0..2, u64::MAX);
-    let ros_tokens = || {
-        let replies = local
-            .liveliness()
-            .get("@ros2_lv/**")
-            .timeout(Duration::from_secs(2))
-            .wait()
-            .unwrap();
-        let mut keys: Vec<String> = std::iter::from_fn(|| replies.recv().ok())
-            .filter_map(|r| r.result().ok().map(|s| s.key_expr().to_string()))
-            .collect();
-        keys.sort();
-        keys
-    };
-    let before = ros_tokens();
+    let before = ros_tokens(&local);
     // The node and one publisher a view.
     assert_eq!(before.len(), 3, "{before:#?}");
     let remote = client(&endpoint, false);
     let (remote_sub, remote_got) = priorities_seen(&remote, "mixed");
     wait_copying_peers(&net, 1);
     big_and_small(&mut sink, spec, 2..4, u64::MAX);
-    assert_eq!(ros_tokens(), before, "the ROS 2 graph's tokens");
+    assert_eq!(ros_tokens(&local), before, "the ROS 2 graph's tokens");
     // The remote peer has all it was sent before it goes.
     let remote_seen = wait_for(&remote_got, 4);
     drop(remote_sub);

@@ -125,3 +125,23 @@ pub fn pattern(spec: &str, every: Duration) -> Box<dyn FrameSource> {
         last: None,
     })
 }
+
+/// The ROS 2 graph's liveliness tokens (`@ros2_lv/**`) `session` sees, sorted.
+#[cfg(feature = "zenoh")]
+pub fn ros_tokens(session: &zenoh::Session) -> Vec<String> {
+    use zenoh::Wait;
+    let replies = session
+        .liveliness()
+        .get("@ros2_lv/**")
+        .timeout(Duration::from_secs(2))
+        .wait()
+        .unwrap();
+    let mut keys = Vec::new();
+    while let Ok(r) = replies.recv() {
+        if let Ok(s) = r.result() {
+            keys.push(s.key_expr().as_str().to_string());
+        }
+    }
+    keys.sort();
+    keys
+}
