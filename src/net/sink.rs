@@ -203,8 +203,9 @@ pub const LOW_PRIORITY_BYTES: usize = 512 * 1024;
 /// share one batch (with `whole` at DataLow its p50 median was 0.05 ms higher). While a
 /// peer that cannot map it is connected (a remote one, or one with shared memory off),
 /// Zenoh copies the lent views for that peer into its queue, so they are spread as copied
-/// ones are ([`NetCamera::copying_peers`]; beside two CPU hogs over TCP 5 views were lost
-/// in 12 cases with them all at Data). With `shared_memory_mb: 0` a camera's views are
+/// ones are ([`NetCamera::copying_peers`]; over TCP beside two CPU hogs, 11 views were
+/// lost in 32 cases with them all at Data, none in 32 spread,
+/// `benches/results/net-2026-12-24-peers.txt`). With `shared_memory_mb: 0` a camera's views are
 /// copied for every peer (README, "Publishing over Zenoh").
 pub fn view_priority(bytes: usize, lends: bool) -> Priority {
     if lends || bytes < LOW_PRIORITY_BYTES {
@@ -797,8 +798,8 @@ impl Counts {
 struct ViewPub {
     spec: Arc<ViewSpec>,
     hash: u64,
-    /// What it was declared for ([`ZenohSink::class`]).
-    class: (Priority, bool),
+    /// The priorities it was declared with ([`ZenohSink::class`]).
+    class: (Priority, Priority),
     lane: Lane,
 }
 
@@ -1143,11 +1144,11 @@ impl ZenohSink {
         self.counts.put_error(&self.camera, key, e);
     }
 
-    /// The priority of a view's samples of `bytes` (header included) now, and whether they
-    /// are large (what its ROS 2 topic's priority follows: always copies).
-    fn class(&self, bytes: usize) -> (Priority, bool) {
+    /// The priorities of a view's samples of `bytes` (header included) now: on its key,
+    /// and on its ROS 2 topic (always copies).
+    fn class(&self, bytes: usize) -> (Priority, Priority) {
         let lends = self.lender.is_some() && self.copying.count() == 0;
-        (view_priority(bytes, lends), bytes >= LOW_PRIORITY_BYTES)
+        (view_priority(bytes, lends), view_priority(bytes, false))
     }
 
     /// A view seen for the first time, or with samples of another `class`: its publishers
@@ -1155,10 +1156,10 @@ impl ZenohSink {
     fn declare_view(
         &self,
         frame: &ViewFrame,
-        class: (Priority, bool),
+        class: (Priority, Priority),
         ros: Option<super::ros::RosPublisher>,
     ) -> Result<ViewPub, SinkError> {
-        let (priority, large) = class;
+        let (priority, ros_priority) = class;
         let key = format!("fovea/{}/view/{}", self.camera, frame.view);
         // Views rendered in shared memory are put one after another from this thread and
         // share the transport's batches (not express); copied ones go out on their own.
@@ -1179,8 +1180,7 @@ impl ZenohSink {
                 cfg,
                 &self.camera,
                 &frame.view,
-                // Always a copy (CDR), so by size alone.
-                view_priority(if large { LOW_PRIORITY_BYTES } else { 0 }, false),
+                ros_priority,
             )
             .inspect_err(|e| {
                 tracing::warn!(
