@@ -600,10 +600,10 @@ impl NetCamera {
         };
         let copying = Arc::new(CopyingPeers::default());
         // Only a camera that lends shared memory has views whose priority depends on it.
-        let transports = match shm {
-            Some(_) => Some(copying.watch(session, camera)?),
-            None => None,
-        };
+        let transports = shm
+            .as_ref()
+            .map(|_| copying.watch(session, camera))
+            .transpose()?;
         Ok(NetCamera {
             session: session.clone(),
             camera: camera.to_string(),
@@ -1471,10 +1471,6 @@ mod tests {
         }
     }
 
-    /// The daemon's session queues a frame's views for every peer (16 batches of the Data
-    /// priority, Zenoh's default 2), waits 3 ms for room before it drops a view (1 ms by
-    /// default) and 10 ms more for a fragmented one (50 ms by default), and changes nothing
-    /// else of the queue.
     #[test]
     fn copied_views_of_half_a_queue_or_more_go_at_data_low_and_lent_ones_at_data() {
         assert_eq!(view_priority(LOW_PRIORITY_BYTES - 1, false), Priority::Data);
@@ -1488,6 +1484,10 @@ mod tests {
         assert_eq!(view_priority(HEADER_LEN + 512 * 512, false), Priority::Data);
     }
 
+    /// The daemon's session queues a frame's views for every peer (16 batches of the Data
+    /// and DataLow priorities, Zenoh's default 2), waits 3 ms for room before it drops a
+    /// view (1 ms by default) and 10 ms more for a fragmented one (50 ms by default), and
+    /// changes nothing else of the queue.
     #[test]
     fn the_publisher_queues_16_batches_of_views_and_waits_3_then_10_ms_more_for_fragments() {
         let mut config = zenoh::Config::default();
